@@ -18,7 +18,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ttczoo.annotate.annotate import annotate_folder
@@ -30,23 +29,9 @@ from ttczoo.data.world_raw import (
     CALIBRATION,
     compare_annotation,
     explain_disagreement,
+    load_truth,
     write_world_raw,
 )
-
-
-class Upscaled:
-    """A detector run on frames enlarged ``factor`` times (HOG's window is 64x128 px)."""
-
-    def __init__(self, detector, factor: float) -> None:
-        self.detector, self.factor = detector, float(factor)
-
-    def __call__(self, image_rgb: np.ndarray) -> np.ndarray:
-        h, w = image_rgb.shape[:2]
-        size = (round(w * self.factor), round(h * self.factor))
-        boxes = np.array(self.detector(cv2.resize(image_rgb, size, interpolation=cv2.INTER_CUBIC)))
-        boxes = boxes.reshape(-1, 5)
-        boxes[:, :4] /= self.factor
-        return boxes
 
 
 def _labels(out: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -54,10 +39,10 @@ def _labels(out: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:
     return [r.labels for r in recs], [r.min_distance_m for r in recs]
 
 
-def _causes(rows: list[tuple], sims) -> str:
-    """Counts of mislabelled frames by cause: threshold / not drawn / undrawn occluder / other."""
-    names = ("threshold", "not drawn", "undrawn occluder", "other")
-    found = [explain_disagreement(sims[r], k, ann) for r, k, _, ann in rows]
+def _causes(rows: list[tuple], sims, truths) -> str:
+    """Counts of mislabelled frames by cause: threshold / hidden / hidden occluder / other."""
+    names = ("threshold", "hidden", "hidden occluder", "other")
+    found = [explain_disagreement(sims[r], k, ann, truths[r]) for r, k, _, ann in rows]
     return "/".join(str(found.count(n)) for n in names)
 
 
@@ -66,9 +51,16 @@ def _run(name: str, raw: Path, out: Path, sims, **kwargs) -> dict:
     annotate_folder(raw, out, calib=load_calibration(raw / CALIBRATION), progress=False, **kwargs)
     seconds = time.perf_counter() - start
     labels, dists = _labels(out)
-    truth, truth_dist = [s.near_collision for s in sims], [s.min_distance_m for s in sims]
-    res = compare_annotation(truth, labels, truth_distance=truth_dist, annotated_distance=dists)
-    res.update(name=name, seconds=seconds, causes=_causes(res["disagreements"], sims))
+    truths = load_truth(raw)
+    res = compare_annotation(
+        [t["near_collision"] for t in truths],
+        labels,
+        truth_distance=[t["min_distance_m"] for t in truths],
+        annotated_distance=dists,
+    )
+    res.update(name=name, seconds=seconds, causes=_causes(res["disagreements"], sims, truths))
+    # Against the labels the world trains on (distances from the camera, not the LIDAR).
+    res["camera"] = compare_annotation([t["camera_near_collision"] for t in truths], labels)
     return res
 
 
@@ -124,7 +116,7 @@ def main() -> None:
             runs.append(
                 (
                     f"HOG, frames x{args.hog_upscale:g}",
-                    Upscaled(make_detector("hog"), args.hog_upscale),
+                    make_detector("hog", upscale=args.hog_upscale),
                 )
             )
         for label, detector in runs:
@@ -141,7 +133,7 @@ def main() -> None:
     print()
     head = (
         f"{'run':<28} {'label agr':>9} {'FP':>4} {'FN':>4} {'windows':>7} {'target':>7} "
-        f"{'TTC =':>7} {'<=0.1s':>7} {'<=0.5s':>7} {'MAE s':>6} {'causes thr/nd/occ/oth':>21} "
+        f"{'TTC =':>7} {'<=0.1s':>7} {'<=0.5s':>7} {'MAE s':>6} {'causes thr/hid/occ/oth':>22} "
         f"{'time s':>6}"
     )
     print(head)
@@ -152,16 +144,24 @@ def main() -> None:
             f"{r['name']:<28} {100 * r['frame_agreement']:>8.2f}% {r['false_pos']:>4} "
             f"{r['false_neg']:>4} {r['windows']:>7} {100 * r['target_agreement']:>6.2f}% "
             f"{100 * r['ttc_agreement']:>6.2f}% {100 * within[0.1]:>6.2f}% "
-            f"{100 * within[0.5]:>6.2f}% {r['ttc_mae_s']:>6.3f} {r['causes']:>21} "
+            f"{100 * within[0.5]:>6.2f}% {r['ttc_mae_s']:>6.3f} {r['causes']:>22} "
             f"{r['seconds']:>6.0f}"
         )
+    for r in results:
+        cam = r["camera"]
+        print(
+            f"  {r['name']} vs the camera-referenced labels: frames "
+            f"{100 * cam['frame_agreement']:.2f}%, TTC = {100 * cam['ttc_agreement']:.2f}%, "
+            f"<=0.1s {100 * cam['ttc_within'][0.1]:.2f}%"
+        )
     print(
-        "\nlabel agr: frames labelled as the world labels them (FP/FN: wrong frames); windows: "
-        "windows (6 frames)\nwith a TTC target in either labelling; target: share with one in "
-        "both; TTC =, <=0.1s, <=0.5s:\nshare with the same target, within 0.1 s, 0.5 s; MAE over "
-        "windows with both; causes of wrong frames:\nthr = true and LIDAR distance within 15 cm "
-        "of 1 m, nd = person in view under 1 m not drawn\n(no pixels, so no box), occ = LIDAR "
-        "hits an undrawn person through another box, oth = other."
+        "\nlabel agr: frames labelled as the truth labels them (the world's rule with distances "
+        "from the LIDAR);\nFP/FN: wrong frames; windows: windows (6 frames) with a TTC target in "
+        "either labelling;\ntarget: share with one in both; TTC =, <=0.1s, <=0.5s: share with the "
+        "same target, within 0.1 s, 0.5 s;\nMAE over windows with both; causes of wrong frames: "
+        "thr = true and LIDAR distance within 15 cm\nof 1 m, hid = person in view under 1 m with "
+        "no visible pixels (no box), occ = LIDAR hits a hidden\nperson through another box, "
+        "oth = other."
     )
 
 

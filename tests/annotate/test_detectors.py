@@ -76,3 +76,108 @@ def test_faster_rcnn_bad_weights(tmp_path):
         FasterRCNNDetector(tmp_path / "bad.pt", arch="mobilenet_v3_large_320_fpn")
     with pytest.raises(ValueError, match="unknown Faster R-CNN arch"):
         FasterRCNNDetector(tmp_path / "bad.pt", arch="vgg")
+
+
+class _FakeHOG:
+    """Stands in for cv2's HOGDescriptor: records the image it got, returns one known box."""
+
+    def __init__(self) -> None:
+        self.shapes = []
+
+    def __call__(self):  # the "class" hog_descriptor_class returns: builds the detector
+        return self
+
+    def getDefaultPeopleDetector(self):  # noqa: N802 (OpenCV's names)
+        return None
+
+    def setSVMDetector(self, _svm) -> None:  # noqa: N802
+        pass
+
+    def detectMultiScale(self, gray, **_kwargs):  # noqa: N802
+        self.shapes.append(gray.shape)
+        return np.array([[40, 60, 64, 128]]), np.array([1.5])  # x, y, w, h in its own frame
+
+
+@pytest.fixture
+def fake_hog(monkeypatch):
+    import ttczoo.annotate.detectors as detectors
+
+    fake = _FakeHOG()
+    monkeypatch.setattr(detectors, "hog_descriptor_class", lambda: fake)
+    return fake
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "seen", "factor"),
+    [
+        ({"upscale": 2}, (224, 300), 2.0),  # enlarged, boxes divided by 2
+        ({"upscale": 1.25}, (140, 188), 1.25),
+        ({"upscale": None}, (256, 343), 256 / 112),  # auto: twice the 128 px window tall
+        ({"upscale": 8, "max_width": 600}, (448, 600), 4.0),  # max_width caps the enlarged width
+    ],
+)
+def test_hog_upscale_maps_boxes_back(fake_hog, kwargs, seen, factor):
+    detector = make_detector("hog", **kwargs)
+    boxes = detector(_image(112, 150))
+    assert fake_hog.shapes == [seen]
+    score = 1 / (1 + np.exp(-2.0 * 1.5))  # unchanged by the upscale
+    expected = [40 / factor, 60 / factor, 104 / factor, min(188 / factor, 112), score]
+    np.testing.assert_allclose(boxes, [expected])
+
+
+def test_hog_default_keeps_frames_and_still_shrinks_wide_ones(fake_hog):
+    assert make_detector("hog")(_image(112, 150)).shape == (0, 5)  # below one window
+    assert make_detector("hog", upscale=0.5)(_image(200, 300)).shape == (0, 5)
+    assert fake_hog.shapes == []  # no detection run on either
+    make_detector("hog")(_image(130, 150))
+    assert fake_hog.shapes == [(130, 150)]  # as it is
+    boxes = make_detector("hog", max_width=320)(_image(400, 640))
+    assert fake_hog.shapes[-1] == (200, 320)
+    np.testing.assert_allclose(boxes[0, :4], [80, 120, 208, 376])
+
+
+@pytest.mark.parametrize("bad", [0, -1.5, float("nan"), float("inf"), "big"])
+def test_hog_invalid_upscale(fake_hog, bad):
+    with pytest.raises(ValueError, match=f"HOG upscale must be a number > 0.*got {bad!r}"):
+        make_detector("hog", upscale=bad)
+
+
+@needs_hog
+def test_hog_upscale_finds_boxes_on_small_frames_in_original_pixels():
+    img = _image(112, 150)
+    assert HOGDetector()(img).shape == (0, 5)  # 112 px: below HOG's 128 px window
+    boxes = HOGDetector(upscale=2)(img)
+    assert boxes.ndim == 2 and boxes.shape[1] == 5
+    assert (boxes[:, [0, 2]] <= 150).all() and (boxes[:, [1, 3]] <= 112).all()
+    assert repr(HOGDetector(upscale=None)) == "HOGDetector(max_width=640, upscale=auto)"
+
+
+@pytest.mark.parametrize(("flag", "upscale"), [(["--hog-upscale", "2.5"], 2.5), ([], 1.0)])
+def test_cli_hog_upscale_reaches_the_detector(monkeypatch, fake_hog, flag, upscale):
+    import ttczoo.annotate.cli as cli
+
+    seen = {}
+    monkeypatch.setattr(cli, "annotate_folder", lambda *a, **kw: seen.update(kw) or [])
+    cli.main(["x.mat", "--calib", "rig1", "--detector", "hog", "--out", "o", *flag])
+    assert isinstance(seen["detector"], HOGDetector) and seen["detector"].upscale == upscale
+    cli.main(
+        ["x.mat", "--calib", "rig1", "--detector", "hog", "--out", "o", "--hog-upscale", "AUTO"]
+    )
+    assert seen["detector"].upscale is None
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--detector", "hog", "--hog-upscale", "0"], "--hog-upscale: must be a number > 0"),
+        (["--detector", "hog", "--hog-upscale", "x"], "got 'x'"),
+        (["--boxes", "b", "--hog-upscale", "2"], "--hog-upscale needs --detector hog"),
+    ],
+)
+def test_cli_bad_hog_upscale(monkeypatch, capsys, fake_hog, args, message):
+    import ttczoo.annotate.cli as cli
+
+    monkeypatch.setattr(cli, "annotate_folder", lambda *a, **kw: pytest.fail("ran"))
+    with pytest.raises(SystemExit):
+        cli.main(["x.mat", "--calib", "rig1", "--out", "o", *args])
+    assert message in capsys.readouterr().err

@@ -4,10 +4,10 @@ The world writes its recordings as the released data would be (MATLAB v5 and v7.
 16-beam LIDAR mounted with rig 1's extrinsic, exact person boxes, a calibration file); the
 annotation pipeline must give back the world's near-collision labels and TTC targets.
 
-The LIDAR rule measures from the sensor to a person's surface, the world from the camera to the
-person's axis (a few cm apart near 1 m, see benchmarks/annotation_agreement.py), so a near
-collision can start a frame or a few earlier or later: the TTC targets are compared with a
-tolerance, and every mislabelled frame must have a known cause.
+The released labels are measured from the LIDAR, so the truth here is the world's rule with its
+exact surface distances taken from the LIDAR's origin (``sensor_truth``). The LIDAR median over a
+box also holds background points and range noise (about 1-2 cm near 1 m), so a near collision
+can start a frame earlier or later: every mislabelled frame must sit at the 1 m threshold.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from ttczoo.data.world_raw import (  # noqa: E402
     CALIBRATION,
     compare_annotation,
     explain_disagreement,
+    load_truth,
     write_world_raw,
 )
 
@@ -58,23 +59,27 @@ def _annotated(out_dir) -> tuple[list[np.ndarray], list[np.ndarray]]:
     return [r.labels for r in recs], [r.min_distance_m for r in recs]
 
 
-def _check(labels, dists, sims) -> dict:
-    true_labels = [s.near_collision for s in sims]
+def _check(labels, dists, sims, raw) -> dict:
+    truths = load_truth(raw)
+    true_labels = [t["near_collision"] for t in truths]
     # A test that cannot fail is worthless: the world must hold near collisions to find.
     assert all(t.sum() >= 3 for t in true_labels), [int(t.sum()) for t in true_labels]
     result = compare_annotation(
         true_labels,
         labels,
-        truth_distance=[s.min_distance_m for s in sims],
+        truth_distance=[t["min_distance_m"] for t in truths],
         annotated_distance=dists,
     )
     assert result["true_windows"] >= 60 * len(true_labels), result
-    assert result["frame_agreement"] >= 0.985, result
-    assert result["target_agreement"] >= 0.97, result
-    assert result["ttc_within"][0.5] >= 0.97, result
-    assert result["ttc_mae_s"] <= 0.1, result
-    causes = [explain_disagreement(sims[r], k, ann) for r, k, _, ann in result["disagreements"]]
-    assert "other" not in causes, list(zip(result["disagreements"], causes))
+    assert result["frame_agreement"] >= 0.99, result
+    assert result["target_agreement"] >= 0.99, result
+    assert result["ttc_within"][0.5] >= 0.99, result
+    assert result["ttc_mae_s"] <= 0.06, result
+    causes = [
+        explain_disagreement(sims[r], k, ann, truths[r])
+        for r, k, _, ann in result["disagreements"]
+    ]
+    assert set(causes) <= {"threshold"}, list(zip(result["disagreements"], causes))
     return result
 
 
@@ -92,15 +97,19 @@ def test_exact_boxes_reproduce_the_labels(tmp_path, sims, raw_dirs, version):
     )
     assert len(paths) == WORLD.num_recordings
     labels, dists = _annotated(out)
-    _check(labels, dists, sims)
+    _check(labels, dists, sims, raw)
     rec = Recording(paths[0])
     assert rec.cameras == ("left", "right") and rec.num_frames == 150
-    # The annotated distances are LIDAR medians: close to the world's where both see a person.
-    true_d = np.concatenate([s.min_distance_m for s in sims])
+    # The annotated distances are LIDAR medians: close to the exact ones where both see a person.
+    true_d = np.concatenate([t["min_distance_m"] for t in load_truth(raw)])
     ann_d = np.concatenate(dists)
     both = np.isfinite(ann_d) & np.isfinite(true_d) & (true_d < 3.0)
     assert both.sum() >= 30
     assert np.median(np.abs(ann_d[both] - true_d[both])) < 0.1
+    # Near 1 m, where the label is decided; boxes of a 48 px image hold some background.
+    near = both & (np.abs(true_d - 1.0) < 0.5)
+    assert near.sum() >= 10
+    assert np.median(np.abs(ann_d[near] - true_d[near])) < 0.06, ann_d[near] - true_d[near]
 
 
 def test_cli_annotate_matches(tmp_path, sims, raw_dirs):
@@ -114,4 +123,4 @@ def test_cli_annotate_matches(tmp_path, sims, raw_dirs):
     args += ["--boxes", str(raw / BOXES), "--out", str(out), "--nms", "1", "--no-progress"]
     cli.main(args)
     labels, dists = _annotated(out)
-    _check(labels, dists, sims)
+    _check(labels, dists, sims, raw)

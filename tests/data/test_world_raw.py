@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from ttczoo.data.world import SyntheticWorld
-from ttczoo.data.world_lidar import Lidar, body_shapes, lidar_pose, scan_frames
+from ttczoo.data.world_lidar import (
+    BodyShape,
+    Lidar,
+    body_shapes,
+    lidar_pose,
+    scan_frames,
+    surface_distance,
+)
 from ttczoo.data.world_people import Pedestrian
 from ttczoo.data.world_scene import Camera, Hallway
 
@@ -188,3 +195,34 @@ def test_lidar_points_on_people_project_into_their_boxes(tmp_path):
             assert abs(med - sim.distances[k, p]) < 0.25, (index, k, med, sim.distances[k, p])
             checked += 1
     assert checked >= 3
+
+
+def _circle(centres, radius: float) -> BodyShape:
+    centres = np.asarray(centres, np.float64)
+    semi = np.array([[radius, radius], [0.05, 0.05]])
+    return BodyShape(centres, np.zeros(len(centres)), semi, np.array([[0.0, 1.5], [1.5, 1.7]]))
+
+
+def test_surface_distance_of_a_circle_is_the_median_ray_range():
+    # Rays spread evenly in azimuth over the silhouette: the median one is at half the
+    # half-angle, and its range to a circle is D cos(phi) - sqrt(r^2 - D^2 sin^2(phi)).
+    r, d = 0.2, 1.5
+    got = surface_distance(_circle([[0.0, d], [d, 0.0]], r), np.zeros((2, 2)), samples=4001)
+    phi = np.arcsin(r / d) / 2
+    expected = d * np.cos(phi) - np.sqrt(r**2 - (d * np.sin(phi)) ** 2)
+    np.testing.assert_allclose(got, expected, atol=2e-4)
+    assert d - r < got[0] < d - r + 0.03  # just beyond the nearest point
+
+
+def test_surface_distance_ellipse_orientation_inside_and_absent():
+    # A body 0.5 m wide and 0.2 m deep, 2 m ahead: facing the sensor its chest is near (0.1 m
+    # in front of the axis), side-on its shoulder (0.25 m).
+    shape = BodyShape(
+        np.array([[0.0, 2.0], [0.0, 2.0], [0.0, 0.05], [np.nan, np.nan]]),
+        np.array([np.pi, np.pi / 2, 0.0, 0.0]),
+        np.array([[0.25, 0.1], [0.05, 0.05]]),
+        np.array([[0.0, 1.5], [1.5, 1.7]]),
+    )
+    got = surface_distance(shape, np.zeros((4, 2)))
+    assert 1.9 < got[0] < 1.92 and 1.75 < got[1] < 1.8
+    assert got[2] == 0.0 and np.isnan(got[3])

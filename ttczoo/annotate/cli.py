@@ -21,6 +21,19 @@ from ttczoo.annotate.detectors import DETECTORS, make_detector
 __all__ = ["build_parser", "main"]
 
 
+def _upscale(text: str) -> float | str:
+    """``--hog-upscale``: a factor > 0 or ``auto``."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        factor = float(text)
+    except ValueError:
+        factor = float("nan")
+    if not (0 < factor < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a number > 0 or 'auto', got {text!r}")
+    return factor
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m ttczoo annotate",
@@ -42,6 +55,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="frcnn variant: resnet50_fpn, mobilenet_v3_large_fpn, mobilenet_v3_large_320_fpn",
     )
     parser.add_argument("--device", default="cpu", help="torch device for frcnn")
+    parser.add_argument(
+        "--hog-upscale",
+        type=_upscale,
+        metavar="FACTOR",
+        help="hog: enlarge frames FACTOR times before detection (its window is 64x128 px, so "
+        "small frames need it; boxes come back in the original pixels); 'auto' makes frames at "
+        "least 256 px tall; default 1",
+    )
     parser.add_argument("--box-pattern", default="*.txt", help="glob of the box files")
     parser.add_argument("--out", required=True, metavar="DIR", help="ttczoo recordings folder")
     parser.add_argument(
@@ -65,10 +86,15 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.image_size < 0:
         parser.error("--image-size must be positive (0 keeps the native size)")
+    if args.hog_upscale is not None and args.detector != "hog":
+        parser.error("--hog-upscale needs --detector hog")
     try:
         calib = load_calibration(args.calib)
         detector = None
-        if args.detector == "frcnn":
+        if args.detector == "hog" and args.hog_upscale is not None:
+            upscale = None if args.hog_upscale == "auto" else args.hog_upscale
+            detector = make_detector("hog", upscale=upscale)
+        elif args.detector == "frcnn":
             if not args.detector_weights:
                 parser.error("--detector frcnn needs --detector-weights FILE (nothing downloads)")
             detector = make_detector(

@@ -5,6 +5,7 @@
   ``opencv-python-headless<5`` or ``opencv-contrib-python-headless``. Its SVM margins are
   mapped to scores in (0, 1) with ``score = sigmoid(margin_scale · margin)``; with the default
   ``margin_scale = 2`` the paper's 0.8 threshold keeps detections whose margin exceeds 0.69.
+  Its window is 64×128 px: ``upscale`` enlarges small frames so that near people are found.
 - ``frcnn``: torchvision's Faster R-CNN (COCO, person = class 1) built without any pretrained
   weights and loaded from a local state-dict file the user gives (e.g. torchvision's
   ``fasterrcnn_resnet50_fpn_coco-258fb6c6.pth``); ``arch`` picks the ResNet-50 FPN or the smaller
@@ -45,15 +46,38 @@ def hog_descriptor_class():
     return None
 
 
+_AUTO_HEIGHT = 2 * 128  # upscale=None: frames at least twice HOG's window height
+
+
+def _positive_factor(value) -> float:
+    try:
+        factor = float(value)
+    except (TypeError, ValueError):
+        factor = float("nan")
+    if not (0 < factor < float("inf")):
+        raise ValueError(f"HOG upscale must be a number > 0 (None: automatic), got {value!r}")
+    return factor
+
+
 class HOGDetector:
     """OpenCV's default HOG people detector.
 
+    HOG slides a fixed 64×128 px window over an image pyramid that only ever shrinks the image,
+    so a person must stand at least about 128 px tall to be found: on small frames (e.g. 112 px
+    synthetic ones) nobody near is detected at all. ``upscale`` enlarges such frames first.
+
     Args:
         max_width: Images wider than this are shrunk before detection (HOG's 64×128 window
-            then finds people who stand close); boxes are scaled back.
+            then finds people who stand close); boxes are scaled back. It also caps the width
+            that ``upscale`` enlarges a frame to.
         win_stride: Sliding-window step in pixels.
         scale: Image pyramid factor.
         margin_scale: Slope of the margin → score logistic (see the module docstring).
+        upscale: Enlarge frames this many times (``cv2.INTER_CUBIC``) before detection; boxes
+            come back in the original pixels (``x1 y1 x2 y2`` divided by the factor, scores
+            unchanged). ``1`` (default) leaves frames as they are; ``None`` picks
+            ``max(1, 256 / height)``, so the frame is at least twice the window's 128 px tall.
+            The enlarged width never exceeds ``max_width``.
     """
 
     name = "hog"
@@ -65,9 +89,11 @@ class HOGDetector:
         win_stride: int = 8,
         scale: float = 1.05,
         margin_scale: float = 2.0,
+        upscale: float | None = 1.0,
     ) -> None:
         self.max_width, self.win_stride, self.scale = int(max_width), int(win_stride), scale
         self.margin_scale = float(margin_scale)
+        self.upscale = None if upscale is None else _positive_factor(upscale)
         hog_class = hog_descriptor_class()
         if hog_class is None:
             raise RuntimeError(
@@ -81,10 +107,14 @@ class HOGDetector:
     def __call__(self, image_rgb: np.ndarray) -> np.ndarray:
         image = np.asarray(image_rgb)
         height, width = image.shape[:2]
-        factor = min(1.0, self.max_width / width)
-        if factor < 1.0:
+        upscale = self.upscale
+        if upscale is None:  # automatic: at least twice the 128 px window tall
+            upscale = max(1.0, _AUTO_HEIGHT / height)
+        factor = min(upscale, self.max_width / width)
+        if factor != 1.0:
             size = (max(1, round(width * factor)), max(1, round(height * factor)))
-            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            method = cv2.INTER_CUBIC if factor > 1.0 else cv2.INTER_AREA
+            image = cv2.resize(image, size, interpolation=method)
         if image.shape[0] < 128 or image.shape[1] < 64:  # smaller than one detection window
             return np.zeros((0, 5))
         gray = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
@@ -104,7 +134,8 @@ class HOGDetector:
         return boxes
 
     def __repr__(self) -> str:
-        return f"HOGDetector(max_width={self.max_width})"
+        upscale = "auto" if self.upscale is None else f"{self.upscale:g}"
+        return f"HOGDetector(max_width={self.max_width}, upscale={upscale})"
 
 
 _FRCNN_ARCHS = {

@@ -123,8 +123,11 @@ def build_windows(
         ends.append(end)
         targets.append(ttc[end])
     return WindowIndex(
-        _concat(recs, np.int64), _concat(ends, np.int64), _concat(targets, np.float32),
-        num_frames, frame_stride,
+        _concat(recs, np.int64),
+        _concat(ends, np.int64),
+        _concat(targets, np.float32),
+        num_frames,
+        frame_stride,
     )
 
 

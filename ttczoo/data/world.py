@@ -50,7 +50,7 @@ __all__ = [
 ]
 
 #: Bump when rendering or semantics change; part of the cache key.
-WORLD_VERSION = 1
+WORLD_VERSION = 2
 MARKER = "dataset.json"
 
 

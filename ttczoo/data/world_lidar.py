@@ -23,7 +23,7 @@ import numpy as np
 from ttczoo.data.world_people import Pedestrian
 from ttczoo.data.world_scene import Camera, Hallway
 
-__all__ = ["Lidar", "BodyShape", "body_shapes", "lidar_pose", "scan_frames"]
+__all__ = ["Lidar", "BodyShape", "body_shapes", "lidar_pose", "scan_frames", "surface_distance"]
 
 #: Camera frame of the world (x right, y up, z forward) -> OpenCV camera frame (y down).
 _FLIP_Y = np.diag([1.0, -1.0, 1.0])
@@ -118,6 +118,39 @@ def body_shapes(person: Pedestrian, t_s: np.ndarray) -> BodyShape:
     semi = np.array([[person.shoulder_m / 2, person.depth_m / 2], [0.155 * hs / 2, 0.19 * hs / 2]])
     spans = np.array([[0.0, 0.86 * h], [0.86 * h, h]])
     return BodyShape(centre, ps["heading"], semi, spans)
+
+
+def surface_distance(body: BodyShape, sensor_xz: np.ndarray, samples: int = 256) -> np.ndarray:
+    """(F,) horizontal distance from ``sensor_xz`` (F, 2) to ``body``'s visible trunk surface.
+
+    The paper's measure made exact: the median horizontal range of the surface points a spinning
+    sensor there would hit (rays spread evenly in azimuth across the silhouette, no noise, no
+    occlusion). NaN while the person is absent; 0 with the sensor inside the body.
+    """
+    a, b = body.semi_axes[0]
+    rel = np.asarray(sensor_xz, np.float64) - body.centre  # sensor in the body's frame (x, z)
+    h = body.heading
+    side, fwd = np.stack([np.cos(h), -np.sin(h)], -1), np.stack([np.sin(h), np.cos(h)], -1)
+    u0, w0 = (rel * side).sum(-1) / a, (rel * fwd).sum(-1) / b
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        half = np.arcsin(np.clip(max(a, b) / dist, 0.0, 1.0))
+    towards = np.arctan2(-rel[:, 0], -rel[:, 1])  # azimuth of the axis (0 = +z, towards +x)
+    phi = towards[:, None] + half[:, None] * np.linspace(-1.0, 1.0, samples)[None]
+    dx, dz = np.sin(phi), np.cos(phi)
+    du = (dx * side[:, :1] + dz * side[:, 1:]) / a
+    dw = (dx * fwd[:, :1] + dz * fwd[:, 1:]) / b
+    qa, qb = du * du + dw * dw, u0[:, None] * du + w0[:, None] * dw
+    qc = (u0 * u0 + w0 * w0 - 1.0)[:, None]
+    disc = qb * qb - qa * qc
+    with np.errstate(invalid="ignore"):
+        t = (-qb - np.sqrt(disc)) / qa  # unit horizontal directions: t is the horizontal range
+    t = np.where((disc >= 0) & (t > 0), t, np.nan)
+    out = np.full(len(rel), np.nan)
+    seen = np.isfinite(t).any(1)
+    out[seen] = np.nanmedian(t[seen], axis=1)
+    out[np.isfinite(qc[:, 0]) & (qc[:, 0] <= 0)] = 0.0  # inside the ellipse
+    return out
 
 
 class _Tracer:

@@ -106,7 +106,7 @@ class BodyTrack:
     """One person seen by one camera over a recording, everything in pixels per frame.
 
     Attributes:
-        valid: (F,) present and in front of the near plane (drawable).
+        valid: (F,) present and the body centre in front of the near plane (drawable).
         depth_m: (F,) camera-frame z of the body's centre; larger is drawn first.
         distance_m: (F,) distance from the camera to the body's centre (for fog).
         bbox: (F, 4) x1, y1, x2, y2 extent of the body, unclipped.
@@ -205,8 +205,12 @@ def body_track(
     pts = np.concatenate(joints, 1)  # (F, 15, 3)
     centre = camera.offset + np.stack([zero, zero, np.asarray(ego_z_m, np.float64)], 1)
     pc = (pts - centre[:, None]) @ camera.rotation
-    valid = ps["present"] & (pc[..., 2].min(1) > NEAR_PLANE_M)
+    # Drawable while the body's centre is ahead of the near plane; joints nearer than it (a
+    # swinging hand or foot of a person at arm's length) are pushed onto it rather than dropping
+    # the whole body, so a person under 1 m is always drawn when the world labels them.
+    valid = ps["present"] & (pc[:, _HIP_C, 2] > NEAR_PLANE_M)
     pc[~valid, :, 2] = 1.0  # keep the arithmetic finite; these frames are never drawn
+    pc[..., 2] = np.maximum(pc[..., 2], NEAR_PLANE_M)
     px = camera.project(pc)
     f, zc = camera.focal_px, pc[..., 2]
 

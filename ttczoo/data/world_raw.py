@@ -11,9 +11,11 @@ run on it and compared with labels known exactly (DESIGN.md §6, issue 4 item 7)
       world_raw.json        world parameters, rig, LIDAR; "complete": true once all are written
 
 The LIDAR is mounted through the rig's extrinsic (``rig1``: about 12 cm behind, 8 cm left of and
-5 cm above the camera; ``rig2``: 8 cm left, 11 cm above), so it measures from the sensor to the
-people's surfaces while the world labels use the camera-to-axis distance: ``compare_annotation``
-and ``explain_disagreement`` report how far the two agree and why not.
+5 cm above the camera; ``rig2``: 8 cm left, 11 cm above). The released labels measure from that
+sensor, so ``truth/`` holds the world's labels with the distances taken from the LIDAR's origin
+(``sensor_truth``: the same exact surface distance the world uses, from another point of the
+platform) next to the camera's (``camera_near_collision``); ``compare_annotation`` and
+``explain_disagreement`` report how far an annotation agrees with them and why not.
 """
 
 from __future__ import annotations
@@ -27,8 +29,9 @@ from tqdm.auto import tqdm
 
 from ttczoo.data.windows import build_windows
 from ttczoo.data.world import NEAR_COLLISION_M, WORLD_VERSION, SyntheticWorld, WorldRecording
-from ttczoo.data.world_lidar import Lidar, scan_frames
+from ttczoo.data.world_lidar import Lidar, body_shapes, lidar_pose, scan_frames, surface_distance
 from ttczoo.data.world_scene import Camera
+from ttczoo.data.world_truth import near_collision_labels
 
 __all__ = [
     "MANIFEST",
@@ -40,6 +43,8 @@ __all__ = [
     "write_box_files",
     "compare_annotation",
     "explain_disagreement",
+    "load_truth",
+    "sensor_truth",
 ]
 
 MANIFEST = "world_raw.json"
@@ -167,12 +172,13 @@ def write_world_raw(
         sim = world.simulate(i)
         write_box_files(exact_boxes(sim), out / BOXES / names[i])
         (out / TRUTH).mkdir(exist_ok=True)
+        truth = sensor_truth(sim, calib.extrinsic)
         np.savez_compressed(
             out / TRUTH / f"{names[i]}.npz",
-            near_collision=sim.near_collision,
-            min_distance_m=sim.min_distance_m,
-            distances=sim.distances,
+            **truth,
             in_view=sim.in_view,
+            camera_near_collision=sim.near_collision,
+            camera_min_distance_m=sim.min_distance_m,
         )
         left = list(world.render(sim, "left"))
         right = list(world.render(sim, "right")) if world.stereo else None
@@ -192,6 +198,39 @@ def write_world_raw(
         write_raw_mat(target, left, right, clouds, version=version)  # atomic
     meta["complete"] = True
     (out / MANIFEST).write_text(json.dumps(meta, indent=2))
+    return out
+
+
+def sensor_truth(sim: WorldRecording, extrinsic: np.ndarray) -> dict[str, np.ndarray]:
+    """The world's labels measured from a LIDAR mounted through ``extrinsic`` (3, 4).
+
+    Same rule as the world's own labels (people in the camera's view, exact surface distance
+    under 1 m), with the distances taken from the sensor's origin instead of the camera's.
+
+    Returns:
+        ``near_collision (F,) uint8``, ``min_distance_m (F,)``, ``distances (F, P)`` float32.
+    """
+    origin, _ = lidar_pose(sim.camera, extrinsic)
+    sensor = np.stack([np.full(sim.num_frames, origin[0]), origin[2] + sim.ego_z_m], 1)
+    dist = np.zeros((sim.num_frames, len(sim.people)))
+    for j, person in enumerate(sim.people):
+        dist[:, j] = surface_distance(body_shapes(person, sim.times_s), sensor)
+    labels, closest = near_collision_labels(np.nan_to_num(dist, nan=np.inf), sim.in_view)
+    return {
+        "near_collision": labels,
+        "min_distance_m": closest,
+        "distances": dist.astype(np.float32),
+    }
+
+
+def load_truth(raw_dir: Path | str) -> list[dict[str, np.ndarray]]:
+    """The ``truth/`` arrays of every recording of a ``write_world_raw`` folder, in order."""
+    raw = Path(raw_dir)
+    names = json.loads((raw / MANIFEST).read_text())["recordings"]
+    out = []
+    for name in names:
+        with np.load(raw / TRUTH / f"{name}.npz") as z:
+            out.append({k: z[k] for k in z.files})
     return out
 
 
@@ -253,26 +292,34 @@ def compare_annotation(
 
 
 def explain_disagreement(
-    sim: WorldRecording, frame: int, annotated_m: float, margin_m: float = 0.15
+    sim: WorldRecording,
+    frame: int,
+    annotated_m: float,
+    truth: dict[str, np.ndarray] | None = None,
+    margin_m: float = 0.15,
 ) -> str:
-    """Why the annotation of ``frame`` differs from the world's label.
+    """Why the annotation of ``frame`` differs from the true label.
+
+    Args:
+        truth: ``sensor_truth`` of ``sim`` (default the world's own, camera-referenced labels).
 
     Returns:
-        ``threshold``: true and LIDAR distances both within ``margin_m`` of 1 m (the LIDAR
-        measures from the sensor to the surface, the world from the camera to the axis);
-        ``not drawn``: a person in view under 1 m has no pixels (the renderer drops a body once
-        a limb is within 12 cm of the image plane), so no box; ``undrawn occluder``: the LIDAR
-        hits such a person through another person's box; else ``other``.
+        ``threshold``: true and LIDAR distances both within ``margin_m`` of 1 m (range noise,
+        sampling); ``hidden``: a person in view under 1 m has no visible pixels (occluded), so
+        no box; ``hidden occluder``: the LIDAR hits such a person through another person's
+        box; else ``other``.
     """
-    true_m = float(sim.min_distance_m[frame])
+    if truth is None:
+        truth = {k: getattr(sim, k) for k in ("near_collision", "min_distance_m", "distances")}
+    true_m = float(truth["min_distance_m"][frame])
     near = np.abs(np.array([true_m, annotated_m]) - NEAR_COLLISION_M) < margin_m
     if near.all():
         return "threshold"
-    hidden = (np.nan_to_num(sim.distances[frame], nan=np.inf) < NEAR_COLLISION_M) & (
+    hidden = (np.nan_to_num(truth["distances"][frame], nan=np.inf) < NEAR_COLLISION_M) & (
         sim.visibility[frame] == 0
     )
-    if sim.near_collision[frame] and (hidden & sim.in_view[frame]).any():
-        return "not drawn"
-    if not sim.near_collision[frame] and hidden.any():
-        return "undrawn occluder"
+    if truth["near_collision"][frame] and (hidden & sim.in_view[frame]).any():
+        return "hidden"
+    if not truth["near_collision"][frame] and hidden.any():
+        return "hidden occluder"
     return "other"

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ttczoo.data.world_lidar import body_shapes, surface_distance
 from ttczoo.data.world_people import Pedestrian, body_track, silhouette_stats
 from ttczoo.data.world_scene import Camera, Hallway, Platform
 
@@ -55,7 +56,9 @@ class WorldRecording:
         near_collision: (F,) uint8 label per frame.
         min_distance_m: (F,) float32 distance of the closest person in view (NaN if none).
         positions: (F, P, 3) float32; NaN once a person has left.
-        distances: (F, P) float32 horizontal distance ``sqrt(x^2 + z^2)``.
+        distances: (F, P) float32 horizontal distance from the camera to the person's visible
+            surface: the median range over it, as the paper's LIDAR rule measures it, but exact
+            (``world_lidar.surface_distance``); NaN once a person has left.
         boxes: (F, P, 4) float32 silhouette box (x1, y1, x2, y2) px, clipped; NaN when not in
             the image.
         visibility: (F, P) float32 share of the silhouette visible after occlusion and clipping.
@@ -167,7 +170,13 @@ def simulate_people(
     positions = np.stack(
         [rel_x, np.broadcast_to(heights / 2 - cam.height_m, rel_x.shape), rel_z], -1
     )
-    distances = np.hypot(rel_x, rel_z)
+    # The paper's distance (median LIDAR range over the person) made exact, from the camera.
+    sensor = np.stack([np.full(num_frames, cam.x_m), ego_z], 1)
+    distances = (
+        np.stack([surface_distance(body_shapes(p, t), sensor) for p in people], 1)
+        if num
+        else np.zeros((num_frames, 0))
+    )
     # The axis at camera height, in the camera frame (yaw and pitch are fixed per recording).
     axis_cam = np.stack([rel_x, np.zeros_like(rel_x), rel_z], -1) @ cam.rotation
     with np.errstate(divide="ignore", invalid="ignore"):
