@@ -64,6 +64,8 @@ def _on_tiny_data(path: Path, recordings: Path, *, image_size: int | None = None
         str(path),
         "--data.world",
         "null",
+        "--data.benchmark",
+        "null",
         "--data.recordings",
         str(recordings),
         "--data.image_size",

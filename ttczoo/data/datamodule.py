@@ -20,6 +20,7 @@ import lightning as L
 import numpy as np
 from torch.utils.data import DataLoader
 
+from ttczoo.data.benchmark import get_benchmark
 from ttczoo.data.dataset import ClipDataset
 from ttczoo.data.h5 import H5ClipDataset
 from ttczoo.data.recordings import Recording, RecordingError, find_recordings
@@ -33,7 +34,7 @@ __all__ = ["ClipDataModule", "split_recordings"]
 
 Split = Literal["train", "val", "test"]
 PredictSplit = Literal["train", "val", "test", "all"]
-SOURCES = ("recordings", "world", "h5_files", "videos")
+SOURCES = ("recordings", "world", "benchmark", "h5_files", "videos")
 
 
 class ClipDataModule(L.LightningDataModule):
@@ -43,6 +44,9 @@ class ClipDataModule(L.LightningDataModule):
         recordings: folder of ttczoo recordings.
         world: synthetic world parameters (the default world when no source is given);
             generated into the cache on first use.
+        benchmark: a named data benchmark (``ttc-synth``, see :mod:`ttczoo.data.benchmark`):
+            its world and split by recording, every test window scored. The split arguments
+            keep their defaults then (the benchmark fixes them).
         h5_files: split (train, val, test) → the paper's ``.h5`` window file; ``{"test": …}``
             is enough for ``test``. Without a val file, ``val_fraction`` of the training windows
             are held out, by window (the files hold no recording ids).
@@ -80,6 +84,7 @@ class ClipDataModule(L.LightningDataModule):
         recordings: str | None = None,
         world: SyntheticWorld | None = None,
         *,
+        benchmark: str | None = None,
         h5_files: dict[str, str] | None = None,
         videos: str | None = None,
         video_fps: float | None = None,
@@ -107,6 +112,7 @@ class ClipDataModule(L.LightningDataModule):
         given = {
             "recordings": recordings,
             "world": world,
+            "benchmark": benchmark,
             "h5_files": h5_files,
             "videos": videos,
         }
@@ -124,7 +130,26 @@ class ClipDataModule(L.LightningDataModule):
                 f"the .h5 windows hold consecutive frames; frame_stride must be 1, "
                 f"got {frame_stride}"
             )
-        self.save_hyperparameters()
+        self.benchmark = get_benchmark(benchmark) if benchmark is not None else None
+        if self.benchmark is not None:
+            self.benchmark.check_world_version()
+            fixed = {
+                "val_fraction": (val_fraction, 0.15),
+                "test_fraction": (test_fraction, 0.15),
+                "split_seed": (split_seed, 0),
+            }
+            changed = [k for k, (v, default) in fixed.items() if v != default]
+            if changed:
+                raise ValueError(
+                    f"benchmark {self.benchmark.label} fixes the split; do not set "
+                    f"{', '.join(changed)}"
+                )
+        self.save_hyperparameters()  # before the benchmark's values: its name says it all
+        if self.benchmark is not None:
+            world = self.benchmark.world
+            val_fraction = self.benchmark.val_fraction
+            test_fraction = self.benchmark.test_fraction
+            split_seed = self.benchmark.split_seed
         self.recordings_root = recordings
         self.videos, self.video_fps = videos, video_fps
         self.video_store_size, self.allow_truncated = video_store_size, allow_truncated
@@ -231,6 +256,8 @@ class ClipDataModule(L.LightningDataModule):
     ) -> WindowIndex:
         """The window index of one split (recording numbers refer to all recordings)."""
         step = self.window_step if split == "train" else self.eval_window_step
+        if split == "test" and self.benchmark is not None:
+            step = self.benchmark.test_window_step
         if self.h5 is not None:
             if split == "all":
                 raise ValueError("predict_split='all' needs recordings; with h5_files pick a split")

@@ -1,0 +1,107 @@
+"""Named, versioned data benchmarks: a fixed world and split that every zoo entry reports on.
+
+``ttc-synth`` is the synthetic near-collision benchmark: a fixed ``SyntheticWorld`` (seed,
+recordings, length, resolution, stereo), split by recording with a fixed seed, and a test split
+that scores every window. Its version changes whenever its numbers would: the world version it
+was defined on is part of it, and ``check_world_version`` refuses a world that has changed since.
+
+    ClipDataModule(benchmark="ttc-synth", num_frames=6, image_size=64)   # or in a config:
+    data: {benchmark: ttc-synth}
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass
+
+from ttczoo.data.world import WORLD_VERSION, SyntheticWorld
+
+__all__ = ["DataBenchmark", "BENCHMARKS", "get_benchmark", "benchmark_names"]
+
+
+@dataclass(frozen=True)
+class DataBenchmark:
+    """A fixed data set and split to compare models on.
+
+    Args:
+        name: Registry name, e.g. ``ttc-synth``.
+        version: Bumped whenever the windows or their targets change.
+        world: The synthetic world (generated into the cache on first use).
+        world_version: ``WORLD_VERSION`` the benchmark was defined on.
+        val_fraction, test_fraction, split_seed: The split by recording.
+        test_window_step: Every k-th end frame of the test recordings is scored (1: all).
+        description: One line for tables.
+    """
+
+    name: str
+    version: int
+    world: SyntheticWorld
+    world_version: int
+    val_fraction: float
+    test_fraction: float
+    split_seed: int
+    test_window_step: int = 1
+    description: str = ""
+
+    @property
+    def label(self) -> str:
+        """``name@version``, as zoo manifests cite it."""
+        return f"{self.name}@{self.version}"
+
+    def check_world_version(self) -> None:
+        """Refuse to run on a world whose rendering or labels changed since the definition."""
+        if self.world_version != WORLD_VERSION:
+            raise RuntimeError(
+                f"benchmark {self.label} was defined on synthetic world version "
+                f"{self.world_version}, this ttczoo renders version {WORLD_VERSION}: its numbers "
+                "would not be comparable. Define a new benchmark version (ttczoo/data/benchmark.py)"
+            )
+
+    def params(self) -> dict:
+        """JSON-ready description (stored in zoo manifests)."""
+        return {
+            "name": self.name,
+            "version": self.version,
+            "world": self.world.params(),
+            "world_version": self.world_version,
+            "val_fraction": self.val_fraction,
+            "test_fraction": self.test_fraction,
+            "split_seed": self.split_seed,
+            "test_window_step": self.test_window_step,
+        }
+
+
+TTC_SYNTH = DataBenchmark(
+    name="ttc-synth",
+    version=1,
+    world=SyntheticWorld(
+        seed=2019, num_recordings=240, duration_s=20.0, image_size=64, stereo=True
+    ),
+    world_version=2,
+    val_fraction=0.1,
+    test_fraction=0.2,
+    split_seed=0,
+    test_window_step=1,
+    description="synthetic hallways, 240 recordings x 20 s at 64 px, test = 48 recordings",
+)
+
+BENCHMARKS: dict[str, DataBenchmark] = {TTC_SYNTH.name: TTC_SYNTH}
+
+
+def benchmark_names() -> list[str]:
+    return sorted(BENCHMARKS)
+
+
+def get_benchmark(name: str) -> DataBenchmark:
+    """The benchmark called ``name`` (``name@version`` must match its version)."""
+    base, _, version = str(name).partition("@")
+    if base not in BENCHMARKS:
+        close = difflib.get_close_matches(base, BENCHMARKS, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise KeyError(f"unknown benchmark {name!r}{hint} (known: {', '.join(benchmark_names())})")
+    bench = BENCHMARKS[base]
+    if version and version != str(bench.version):
+        raise KeyError(
+            f"benchmark {name!r}: this ttczoo defines {bench.label}, not version {version}"
+        )
+    return bench
