@@ -27,6 +27,7 @@ TOOL_COMMANDS = {
     "data": "ttczoo.data.summary",
     "convert": "ttczoo.convert.cli",
     "annotate": "ttczoo.annotate.cli",
+    "zoo": "ttczoo.zoo.cli",
 }
 
 USAGE = """usage: python -m ttczoo COMMAND [options]   (COMMAND --help for its options)
@@ -36,10 +37,13 @@ training (LightningCLI, --config configs/X.yaml):
   validate   score a checkpoint on the validation split
   test       score a checkpoint on the test split; prints MAE by horizon bucket
   predict    write predictions.csv for every window of a split
+  (--model.zoo NAME starts from a zoo entry: fine-tune it with fit, or evaluate it, e.g.
+   python -m ttczoo test --model.zoo resnet8_concat6.synth --data.benchmark ttc-synth)
 tools:
   data       splits, windows and the target histogram of a config's data
   annotate   raw .mat recordings + person boxes (or a detector) + LIDAR -> ttczoo recordings
-  convert    turn published weights (the paper's VGG, DroNet) into ttczoo checkpoints"""
+  convert    turn published weights (the paper's VGG, DroNet) into ttczoo checkpoints
+  zoo        published checkpoints by name: list, show, get, verify, add, import, table"""
 
 TRAINER_DEFAULTS = {
     "default_root_dir": "runs",
@@ -86,8 +90,11 @@ class TTCCLI(LightningCLI):
         # Fail on a wrong part name or keyword before the data (maybe a world) is generated.
         config = self.config[self.subcommand] if self.subcommand else self.config
         try:
-            check_parts(config.model)
-        except (KeyError, TypeError) as e:
+            if config.model.get("zoo"):
+                apply_zoo_input(config)
+            else:
+                check_parts(config.model)
+        except (KeyError, TypeError, ValueError) as e:
             self.parser.error(str(e))
 
     def _instantiate_trainer(self, config, callbacks):
@@ -104,6 +111,44 @@ class TTCCLI(LightningCLI):
                 else None
             )
             self.trainer.test(self.model, datamodule=self.datamodule, ckpt_path=ckpt)
+
+
+def apply_zoo_input(config) -> None:
+    """With ``model.zoo``, the data serves the entry's input: frames, image size, horizon.
+
+    A data value left at its default takes the entry's; one set to something else is an error,
+    since the entry's architecture fixes it.
+    """
+    from ttczoo.zoo.core import info
+    from ttczoo.zoo.errors import ZooError
+
+    try:
+        manifest = info(config.model.zoo)
+    except ZooError as e:
+        raise ValueError(str(e)) from None
+    if manifest.kind != "ttcnet":
+        raise ValueError(
+            f"zoo entry {manifest.name!r} holds a {manifest.kind}, not a whole TTCNet; use it "
+            "as a backbone initialisation: "
+            f"model.backbone_args: {{pretrained: zoo:{manifest.name}}}"
+        )
+    defaults = {
+        k: p.default for k, p in inspect.signature(ClipDataModule.__init__).parameters.items()
+    }
+    wanted = {
+        "num_frames": manifest.num_frames,
+        "image_size": manifest.image_size[0],
+        "horizon_s": float(manifest.model.get("horizon_s", 6.0)),
+    }
+    for key, value in wanted.items():
+        current = config.data.get(key)
+        if current not in (defaults[key], value):
+            raise ValueError(
+                f"data.{key}={current} does not fit zoo entry {manifest.name!r}, which takes "
+                f"{key}={value}; leave data.{key} out"
+            )
+        config.data[key] = value
+        config.model[key] = value
 
 
 def check_parts(model_config) -> None:

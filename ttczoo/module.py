@@ -20,6 +20,13 @@ from ttczoo.models import TTCNet, create_model
 __all__ = ["TTCModule"]
 
 
+def _init_defaults() -> dict:
+    import inspect
+
+    params = inspect.signature(TTCModule.__init__).parameters
+    return {k: p.default for k, p in params.items() if p.default is not inspect.Parameter.empty}
+
+
 class TTCModule(L.LightningModule):
     """Lightning wrapper around TTCNet.
 
@@ -37,6 +44,11 @@ class TTCModule(L.LightningModule):
         bucket_edges: horizon buckets of the reported MAE, seconds.
         optimizer: optimiser factory; the paper's SGD with lr 0.001 by default.
         lr_scheduler: optional scheduler factory (stepped per epoch, monitoring val/mae).
+        zoo: start from zoo entry ``zoo`` (``ttczoo.zoo.list()``): its architecture, target
+            mean and weights; fine-tune it with ``fit`` or evaluate it with ``validate``/
+            ``test``/``predict``. Architecture arguments left at their defaults take the
+            entry's; one that differs from it is an error. Checkpoints of the run hold the
+            resolved architecture, so they load without the zoo.
     """
 
     def __init__(
@@ -54,9 +66,35 @@ class TTCModule(L.LightningModule):
         bucket_edges: Sequence[float] = (0, 1, 2, 3, 4, 5, 6),
         optimizer: OptimizerCallable = torch.optim.SGD,
         lr_scheduler: LRSchedulerCallable | None = None,
+        zoo: str | None = None,
     ) -> None:
         super().__init__()
+        zoo_entry = None
+        if zoo is not None:
+            from ttczoo.zoo.core import zoo_architecture
+
+            given = {
+                "backbone": backbone,
+                "backbone_args": backbone_args,
+                "fuser": fuser,
+                "fuser_args": fuser_args,
+                "head": head,
+                "head_args": head_args,
+                "num_frames": num_frames,
+                "image_size": image_size,
+                "horizon_s": horizon_s,
+            }
+            zoo_entry, arch = zoo_architecture(zoo, given, _DEFAULTS)
+            backbone, backbone_args = arch["backbone"], arch["backbone_args"]
+            fuser, fuser_args = arch["fuser"], arch["fuser_args"]
+            head, head_args = arch["head"], arch["head_args"]
+            num_frames, image_size = arch["num_frames"], arch["image_size"]
+            horizon_s, target_mean = arch["horizon_s"], arch["target_mean"]
+            zoo = None  # hyperparameters hold the resolved architecture; weights travel in ckpts
         self.save_hyperparameters(ignore=["optimizer", "lr_scheduler"])
+        if zoo_entry is not None:
+            # LightningCLI records its own config as hyperparameters: put the resolution there.
+            self.hparams.update({**arch, "zoo": None})
         self.net: TTCNet = create_model(
             backbone,
             fuser,
@@ -68,6 +106,12 @@ class TTCModule(L.LightningModule):
             head_args=head_args,
             target_mean=target_mean,
         )
+        self.zoo_origin = None
+        if zoo_entry is not None:
+            from ttczoo.zoo.core import load_weights_into
+
+            load_weights_into(self.net, zoo_entry)
+            self.zoo_origin = zoo_entry.name
         self.horizon_s = horizon_s
         self.bucket_edges = [float(e) for e in bucket_edges]
         self.optimizer_factory = optimizer
@@ -81,6 +125,18 @@ class TTCModule(L.LightningModule):
         if self.net.head.has_variance:
             self.val_nll, self.test_nll = MeanMetric(), MeanMetric()
             self.val_coverage, self.test_coverage = MeanMetric(), MeanMetric()
+
+    @classmethod
+    def from_zoo(cls, name: str, **kwargs) -> TTCModule:
+        """A module holding zoo entry ``name`` (architecture, target mean, weights).
+
+        ``kwargs`` are the other constructor arguments (optimizer, bucket_edges, ...).
+        """
+        return cls(zoo=name, **kwargs)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        if self.zoo_origin is not None:
+            checkpoint["ttczoo_zoo_origin"] = self.zoo_origin
 
     @property
     def target_mean(self) -> float:
@@ -210,3 +266,6 @@ class TTCModule(L.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "monitor": "val/mae", "interval": "epoch"},
         }
+
+
+_DEFAULTS = _init_defaults()

@@ -14,7 +14,12 @@ from typing import ClassVar
 from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import FrameBackbone
-from ttczoo.models.backbones.weights import LoadReport, load_state_dict_into, read_state_dict
+from ttczoo.models.backbones.weights import (
+    LoadReport,
+    load_state_dict_into,
+    read_state_dict,
+    resolve_weights,
+)
 from ttczoo.models.spec import InputSpec
 
 __all__ = ["FeaturesBackbone"]
@@ -48,7 +53,7 @@ class FeaturesBackbone(FrameBackbone):
         self.features = features
         self.pretrained = pretrained
         if pretrained is not None:
-            self.load_pretrained(pretrained)
+            self.load_pretrained(resolve_weights(pretrained))
 
     def forward_frames(self, x: Tensor) -> Tensor:
         return self.features(x)

@@ -34,7 +34,12 @@ from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import Backbone
 from ttczoo.models.backbones.resnet8 import tf_same_padding
-from ttczoo.models.backbones.weights import LoadReport, load_state_dict_into, read_state_dict
+from ttczoo.models.backbones.weights import (
+    LoadReport,
+    load_state_dict_into,
+    read_state_dict,
+    resolve_weights,
+)
 from ttczoo.models.spec import InputSpec
 from ttczoo.registry import BACKBONES
 
@@ -189,7 +194,7 @@ class InceptionI3D(Backbone):
         self.layer_names: tuple[str, ...] = tuple(layers)
         self.pretrained = pretrained
         if pretrained is not None:
-            self.load_pretrained(pretrained)
+            self.load_pretrained(resolve_weights(pretrained))
 
     def forward(self, x: Tensor) -> Tensor:
         """Map a clip ``(B, T, 3, H, W)`` in [-1, 1] to ``(B, ceil(T/4), 1024, h, w)``."""

@@ -24,7 +24,12 @@ from torch import Tensor, nn
 from torchvision.models import resnet as tv_resnet
 
 from ttczoo.models.backbones.base import FrameBackbone
-from ttczoo.models.backbones.weights import LoadReport, load_state_dict_into, read_state_dict
+from ttczoo.models.backbones.weights import (
+    LoadReport,
+    load_state_dict_into,
+    read_state_dict,
+    resolve_weights,
+)
 from ttczoo.models.spec import InputSpec
 from ttczoo.registry import BACKBONES
 
@@ -67,7 +72,7 @@ class ResNet(FrameBackbone):
             self.add_module(name, getattr(full, name))
         self.pretrained = pretrained
         if pretrained is not None:
-            self.load_pretrained(pretrained)
+            self.load_pretrained(resolve_weights(pretrained))
 
     def forward_frames(self, x: Tensor) -> Tensor:
         for name in (*_STEM, *_STAGES):

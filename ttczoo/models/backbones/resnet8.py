@@ -29,6 +29,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import FrameBackbone
+from ttczoo.models.backbones.weights import resolve_weights
 from ttczoo.models.spec import _GRAY_WEIGHTS, InputSpec
 from ttczoo.registry import BACKBONES
 
@@ -158,7 +159,7 @@ class ResNet8(FrameBackbone):
         _glorot_uniform_(self.conv1)
         self.pretrained = None if pretrained is None else str(pretrained)
         if pretrained is not None:
-            self.load_pretrained(pretrained)
+            self.load_pretrained(resolve_weights(pretrained))
 
     def load_pretrained(self, path: str | Path) -> None:
         """Load weights from a local file, by its suffix.

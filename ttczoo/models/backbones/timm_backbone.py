@@ -27,7 +27,12 @@ from typing import Any
 from torch import Tensor
 
 from ttczoo.models.backbones.base import FrameBackbone
-from ttczoo.models.backbones.weights import LoadReport, load_state_dict_into, read_state_dict
+from ttczoo.models.backbones.weights import (
+    LoadReport,
+    load_state_dict_into,
+    read_state_dict,
+    resolve_weights,
+)
 from ttczoo.models.spec import IMAGENET_MEAN, IMAGENET_STD, InputSpec
 from ttczoo.registry import BACKBONES
 
@@ -125,16 +130,14 @@ class TimmBackbone(FrameBackbone):
             mean=_per_channel(model.pretrained_cfg.get("mean") or IMAGENET_MEAN, channels),
             std=_per_channel(model.pretrained_cfg.get("std") or IMAGENET_STD, channels),
         )
-        super().__init__(
-            out_channels=int(model.feature_info.channels()[-1]), input_spec=spec
-        )
+        super().__init__(out_channels=int(model.feature_info.channels()[-1]), input_spec=spec)
         self.model_name = model_name
         self.model = model
         fmt = getattr(model, "output_fmt", "NCHW")
         self.channels_last_output = str(getattr(fmt, "value", fmt)) == "NHWC"
         self.pretrained = pretrained
         if pretrained is not None:
-            self.load_pretrained(pretrained)
+            self.load_pretrained(resolve_weights(pretrained))
 
     def forward_frames(self, x: Tensor) -> Tensor:
         out = self.model(x)[-1]

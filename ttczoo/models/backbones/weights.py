@@ -18,12 +18,28 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
-__all__ = ["LoadReport", "load_state_dict_into", "read_state_dict"]
+__all__ = ["LoadReport", "load_state_dict_into", "read_state_dict", "resolve_weights"]
 
 # Wrappers that training scripts put around a state dict (timm's train.py, Lightning, ...).
 _NESTED_KEYS = ("state_dict", "model")
 # A counter, not a weight: files saved before PyTorch 0.4.1 (e.g. pytorch-i3d's) lack it.
 _OPTIONAL_SUFFIXES = ("num_batches_tracked",)
+
+
+# ``pretrained="scheme:NAME"`` -> module whose ``resolve_weights(reference)`` gives a local file.
+# Looked up by name so that models/ does not depend on the layers above it (the zoo).
+WEIGHT_SCHEMES = {"zoo": "ttczoo.zoo"}
+
+
+def resolve_weights(pretrained: str | Path) -> str | Path:
+    """A local path for ``pretrained``: a path as is, ``zoo:NAME`` through the zoo (verified)."""
+    text = str(pretrained)
+    scheme, sep, _ = text.partition(":")
+    if sep and scheme in WEIGHT_SCHEMES and not Path(text).exists():
+        import importlib
+
+        return importlib.import_module(WEIGHT_SCHEMES[scheme]).resolve_weights(text)
+    return pretrained
 
 
 class LoadReport(NamedTuple):

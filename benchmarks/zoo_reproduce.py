@@ -1,0 +1,136 @@
+"""Reproduce the metrics of zoo entries: test each shipped TTCNet entry on its benchmark.
+
+    python benchmarks/zoo_reproduce.py [NAME ...] [--batch-size 64] [--num-workers 2]
+
+For every entry (default: all ``ttcnet`` entries with metrics on a named benchmark) this runs
+what a user runs, ``python -m ttczoo test --model.zoo NAME --data.benchmark BENCH``, in this
+process, and prints the manifest's MAE beside the reproduced one (they must agree within
+0.001 s), with the per-bucket MAE and, for heads with a variance, the interval coverage.
+The benchmark's world is generated into the cache on first use.
+
+It then predicts every test window and bootstraps over test recordings (``--bootstrap`` draws):
+the standard error of each entry's MAE and, for each pair of entries, of their MAE difference on
+the same windows, which says how large a difference the benchmark resolves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import ttczoo.zoo
+from ttczoo.cli import run_training
+from ttczoo.data.benchmark import BENCHMARKS
+
+
+def _entries(names: list[str]) -> list:
+    out = []
+    for name in names or ttczoo.zoo.list():
+        m = ttczoo.zoo.info(name)
+        bench = (m.metrics or {}).get("benchmark", "")
+        if m.kind == "ttcnet" and bench.split("@")[0] in BENCHMARKS and not m.needs_import:
+            out.append(m)
+        elif names:
+            raise SystemExit(f"{name}: not a shipped ttcnet entry with metrics on a benchmark")
+    return out
+
+
+def _zoo_args(m, args) -> list[str]:
+    """What a user types to evaluate entry ``m`` on its benchmark (quiet)."""
+    return [
+        "--model.zoo",
+        m.name,
+        "--data.benchmark",
+        m.metrics["benchmark"].split("@")[0],
+        "--data.batch_size",
+        str(args.batch_size),
+        "--data.num_workers",
+        str(args.num_workers),
+        "--trainer.logger",
+        "false",
+        "--trainer.enable_progress_bar",
+        "false",
+    ]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("names", nargs="*")
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--num-workers", type=int, default=2)
+    parser.add_argument("--bootstrap", type=int, default=2000)
+    args = parser.parse_args()
+    rows, errors = [], {}
+    for m in _entries(args.names):
+        start = time.perf_counter()
+        cli = run_training(["test", *_zoo_args(m, args)])
+        got = cli.model.test_results
+        rows.append((m, got, time.perf_counter() - start))
+        errors[m.name] = _window_errors(m, args)
+    print(
+        f"\n{'entry':<34} {'windows':>7} {'manifest MAE':>12} {'reproduced':>10} {'diff':>8} "
+        f"{'cov90':>6} {'time s':>6}"
+    )
+    worst = 0.0
+    for m, got, seconds in rows:
+        mae = got["model"]["mae"]
+        diff = abs(mae - m.metrics["mae_s"])
+        worst = max(worst, diff)
+        cov = f"{got['coverage']:.3f}" if "coverage" in got else "-"
+        print(
+            f"{m.name:<34} {int(got['model']['count']):>7} {m.metrics['mae_s']:>12.4f} "
+            f"{mae:>10.4f} {diff:>8.5f} {cov:>6} {seconds:>6.0f}"
+        )
+    if rows:
+        print(f"largest difference {worst:.5f} s ({'within' if worst <= 1e-3 else 'OVER'} 0.001 s)")
+        _bootstrap(errors, args.bootstrap)
+        if worst > 1e-3:
+            raise SystemExit(1)
+
+
+def _window_errors(m, args) -> dict[tuple[str, int], float]:
+    """|prediction - target| per (recording, end frame) of the test windows with a target."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "pred.csv"
+        run_training(["predict", *_zoo_args(m, args), "--prediction_writer.output", str(out)])
+        rows = list(csv.DictReader(out.open()))
+    return {
+        (r["recording"], int(r["end_frame"])): abs(float(r["ttc_s_pred"]) - float(r["ttc_s"]))
+        for r in rows
+        if r["ttc_s"] != ""
+    }
+
+
+def _bootstrap(errors: dict[str, dict], draws: int) -> None:
+    names = sorted(errors)
+    keys = sorted(set.intersection(*(set(e) for e in errors.values())))
+    recs = sorted({k[0] for k in keys})
+    index = {r: i for i, r in enumerate(recs)}
+    rec_of = np.array([index[k[0]] for k in keys])
+    err = {n: np.array([errors[n][k] for k in keys]) for n in names}
+    # Per recording: sum of errors and count, so a resample of recordings is a weighted sum.
+    sums = {n: np.bincount(rec_of, err[n], len(recs)) for n in names}
+    counts = np.bincount(rec_of, minlength=len(recs))
+    rng = np.random.default_rng(0)
+    weights = rng.multinomial(len(recs), np.full(len(recs), 1 / len(recs)), size=draws)
+    mae = {n: (weights @ sums[n]) / (weights @ counts) for n in names}
+    print(f"\nbootstrap over the {len(recs)} test recordings ({draws} draws, {len(keys)} windows):")
+    for n in names:
+        print(f"  {n:<34} MAE {err[n].mean():.4f} s, standard error {mae[n].std():.4f} s")
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            diff = mae[a] - mae[b]
+            lo, hi = np.percentile(diff, [2.5, 97.5])
+            print(
+                f"  {a} - {b}: {err[a].mean() - err[b].mean():+.4f} s, standard error "
+                f"{diff.std():.4f} s, 95% interval [{lo:+.4f}, {hi:+.4f}]"
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,387 @@
+"""Finding, fetching, verifying and loading zoo entries by name.
+
+    zoo/<name>.yaml ──info──► Manifest ──entry_file──► verified local .safetensors ──load──► module
+
+Where an entry's file comes from, in order: ``file.path`` inside the zoo folder (shipped with
+ttczoo), the cache ``$TTCZOO_HOME/zoo/<name>/`` (downloaded or imported before), ``file.url``
+(downloaded into the cache, unless offline). Every file is hashed before it is used; nothing is
+unpickled: the file must be safetensors.
+"""
+
+from __future__ import annotations
+
+import builtins
+import difflib
+import json
+import os
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+
+from ttczoo.zoo.errors import ZooError
+from ttczoo.zoo.manifest import Manifest, read_manifest
+from ttczoo.zoo.store import fetch, sha256_file, verify_file, zoo_cache_dir
+
+__all__ = [
+    "IMPORTED",
+    "build_model",
+    "cached_file",
+    "entry_file",
+    "get",
+    "info",
+    "list",
+    "load",
+    "load_state",
+    "manifests",
+    "load_weights_into",
+    "record_import",
+    "verify",
+    "zoo_architecture",
+    "zoo_dirs",
+]
+
+#: Side file of an imported entry: the hash recorded when the user converted their copy.
+IMPORTED = "imported.json"
+_SAFETENSORS_SUFFIX = ".safetensors"
+
+
+def zoo_dirs() -> builtins.list[Path]:
+    """Folders holding manifests: ``$TTCZOO_ZOO_DIR`` (``os.pathsep``-separated), else ``zoo/``."""
+    env = os.environ.get("TTCZOO_ZOO_DIR")
+    if env:
+        return [Path(p) for p in env.split(os.pathsep) if p]
+    return [Path(__file__).resolve().parents[2] / "zoo"]
+
+
+def manifests() -> dict[str, Manifest]:
+    """Every manifest of the zoo folders by name (the first folder wins a duplicate name)."""
+    out: dict[str, Manifest] = {}
+    for folder in zoo_dirs():
+        if not folder.is_dir():
+            continue
+        for path in sorted(folder.glob("*.yaml")):
+            manifest = read_manifest(path)
+            out.setdefault(manifest.name, manifest)
+    return out
+
+
+def list() -> builtins.list[str]:  # noqa: A001 - the zoo's API is ttczoo.zoo.list()
+    """Names of all zoo entries, sorted."""
+    return sorted(manifests())
+
+
+def info(name: str) -> Manifest:
+    """The manifest of entry ``name``; an unknown name lists close matches."""
+    for folder in zoo_dirs() if _is_plain_name(name) else []:
+        path = folder / f"{name}.yaml"
+        if path.is_file():
+            return read_manifest(path)
+    known = list()
+    close = difflib.get_close_matches(str(name), known, n=3, cutoff=0.5)
+    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    raise ZooError(
+        f"unknown zoo entry {name!r}{hint} (entries: {', '.join(known) or 'none'}; "
+        "python -m ttczoo zoo list)"
+    )
+
+
+def _is_plain_name(name: str) -> bool:
+    """An entry name, not a path: ``info("../x")`` must not read a manifest outside the zoo."""
+    seps = [s for s in ("/", os.sep, os.altsep) if s]
+    return bool(name) and not str(name).startswith(".") and not any(s in name for s in seps)
+
+
+def _cache_dir(manifest: Manifest) -> Path:
+    return zoo_cache_dir() / manifest.name
+
+
+def cached_file(manifest: Manifest) -> Path:
+    """Where the entry's file lives in the cache (it may not be there yet)."""
+    ref = manifest.file.get("url") or manifest.file.get("path") or f"{manifest.name}.safetensors"
+    filename = Path(str(ref).split("?")[0]).name or f"{manifest.name}{_SAFETENSORS_SUFFIX}"
+    if manifest.needs_import:
+        filename = f"{manifest.name}{_SAFETENSORS_SUFFIX}"
+    return _cache_dir(manifest) / filename
+
+
+def _shipped_file(manifest: Manifest) -> Path | None:
+    path = manifest.file.get("path")
+    if not path or manifest.source is None:
+        return None
+    return (manifest.source.parent / path).resolve()
+
+
+def _imported_hash(manifest: Manifest) -> tuple[str, int] | None:
+    record = _cache_dir(manifest) / IMPORTED
+    if not record.is_file():
+        return None
+    try:
+        data = json.loads(record.read_text())
+        return str(data["sha256"]), int(data["size"])
+    except (ValueError, KeyError, TypeError) as e:
+        raise ZooError(
+            f"zoo entry {manifest.name!r}: its import record {record} is unreadable ({e}); "
+            f"import the file again (python -m ttczoo zoo import ...)"
+        ) from e
+
+
+def entry_file(name: str | Manifest, *, download: bool = True, progress: bool = True) -> Path:
+    """A local, hash-verified copy of the entry's file.
+
+    Args:
+        name: Entry name or its manifest.
+        download: Fetch a missing file from ``file.url`` into the cache.
+        progress: Show a download progress bar.
+
+    Raises:
+        ZooError: No file (says where to put one, or how to import it), a hash mismatch (a bad
+            cached copy is deleted), offline with nothing cached.
+    """
+    manifest = name if isinstance(name, Manifest) else info(name)
+    sha, size = manifest.file.get("sha256"), manifest.file.get("size")
+    shipped = _shipped_file(manifest)
+    if shipped is not None and shipped.is_file():
+        verify_file(shipped, sha, entry=manifest.name, size=size)  # never delete a shipped file
+        return shipped
+    target = cached_file(manifest)
+    if manifest.needs_import:
+        recorded = _imported_hash(manifest)
+        if recorded is None or not target.is_file():
+            imp = manifest.file["import"]
+            raise ZooError(
+                f"zoo entry {manifest.name!r} is not redistributable: download it from the "
+                f"authors ({imp.get('source', 'see the manifest')}), then run "
+                f"`python -m ttczoo zoo import {imp['converter']} FILE"
+                + (f" --mean {imp['mean']}" if "mean" in imp else "")
+                + f" --name {manifest.name}` (it converts it into {target})"
+            )
+        verify_file(target, recorded[0], entry=manifest.name, size=recorded[1], delete_bad=True)
+        return target
+    if target.is_file():
+        verify_file(target, sha, entry=manifest.name, size=size, delete_bad=True)
+        return target
+    url = manifest.file.get("url")
+    if url is None:
+        where = shipped if shipped is not None else target
+        raise ZooError(f"zoo entry {manifest.name!r}: its file is missing; put it at {where}")
+    if not download:
+        raise ZooError(
+            f"zoo entry {manifest.name!r} is not in the cache ({target}); "
+            f"run `python -m ttczoo zoo get {manifest.name}`"
+        )
+    return fetch(url, target, sha256=sha, entry=manifest.name, size=size, progress=progress)
+
+
+def get(name: str, *, progress: bool = True) -> Path:
+    """Fetch entry ``name`` into the cache (or find its shipped file) and verify it."""
+    return entry_file(name, download=True, progress=progress)
+
+
+def _check_not_pickle(path: Path, entry: str) -> None:
+    """A clear message for a torch.save file; safe_open never unpickles, whatever it is given."""
+    with open(path, "rb") as f:
+        head = f.read(9)
+    # safetensors: a little-endian u64 header length, then the JSON header's "{". That length
+    # may well start with 0x80 (pickle's PROTO opcode), so look at the header first.
+    if head[8:9] == b"{":
+        return
+    if head.startswith(b"PK\x03\x04") or head[:1] == b"\x80":
+        raise ZooError(
+            f"zoo entry {entry!r}: {path} is a pickled file (torch.save), not safetensors; zoo "
+            "files are never unpickled. Convert it with `python -m ttczoo zoo add` or "
+            "`python -m ttczoo zoo import`"
+        )
+
+
+def load_state(path: Path, entry: str) -> tuple[dict[str, Tensor], dict[str, str]]:
+    """Tensors and metadata of a safetensors file, refusing anything else."""
+    from safetensors import SafetensorError, safe_open
+
+    _check_not_pickle(path, entry)
+    try:
+        with safe_open(str(path), framework="pt", device="cpu") as f:
+            metadata = f.metadata() or {}
+            state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - safe_open API
+    except (SafetensorError, OSError, ValueError) as e:
+        raise ZooError(f"zoo entry {entry!r}: {path} is not a valid safetensors file: {e}") from e
+    return state, metadata
+
+
+def build_model(manifest: Manifest) -> nn.Module:
+    """The entry's architecture, randomly initialised (no file read)."""
+    from ttczoo.models import create_model
+    from ttczoo.models.backbones.resnet8 import DroNet
+    from ttczoo.registry import BACKBONES
+
+    m, size = manifest.model, manifest.image_size[0]
+    try:
+        if manifest.kind == "ttcnet":
+            return create_model(
+                m["backbone"],
+                m["fuser"],
+                m["head"],
+                num_frames=int(m["num_frames"]),
+                image_size=size,
+                backbone_args=m.get("backbone_args") or {},
+                fuser_args=m.get("fuser_args") or {},
+                head_args=m.get("head_args") or {},
+                target_mean=float(m["target_mean"]),
+            )
+        if manifest.kind == "backbone":
+            args = {**(m.get("backbone_args") or {}), "image_size": size}
+            return BACKBONES.build(m["backbone"], **args)
+        return DroNet(in_channels=int(manifest.input["channels"]), image_size=size)
+    except (KeyError, TypeError, ValueError) as e:
+        raise ZooError(f"zoo entry {manifest.name!r}: cannot build its architecture: {e}") from e
+
+
+def _fit(module: nn.Module, state: dict[str, Tensor], manifest: Manifest, path: Path) -> None:
+    own = module.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    wrong = [
+        f"{k}: architecture {tuple(own[k].shape)}, file {tuple(state[k].shape)}"
+        for k in own
+        if k in state and own[k].shape != state[k].shape
+    ]
+    if missing or unexpected or wrong:
+        parts = []
+        if wrong:
+            parts.append("shape mismatch: " + "; ".join(wrong[:8]))
+        if missing:
+            parts.append("missing in the file: " + ", ".join(missing[:8]))
+        if unexpected:
+            parts.append("not in the architecture: " + ", ".join(unexpected[:8]))
+        more = any(len(keys) > 8 for keys in (missing, unexpected, wrong))
+        raise ZooError(
+            f"zoo entry {manifest.name!r}: {path} does not fit the manifest's architecture "
+            f"({manifest.kind}: {_describe(manifest)}): "
+            + " | ".join(parts)
+            + (" (and more)" if more else "")
+        )
+    module.load_state_dict(state, strict=True)
+
+
+def _describe(manifest: Manifest) -> str:
+    m = manifest.model
+    if manifest.kind == "ttcnet":
+        return f"{m['backbone']} + {m['fuser']} + {m['head']}, {m['num_frames']} frames"
+    return m.get("backbone", "DroNet")
+
+
+def load(
+    name: str, *, device: str | torch.device | None = None, progress: bool = True
+) -> nn.Module:
+    """The entry's model with its weights, in eval mode.
+
+    ``ttcnet`` entries give a :class:`~ttczoo.models.TTCNet` ready for ``(B, T, C, H, W)``
+    uint8 or normalised float clips (``net.input_spec``, ``net.num_frames``); ``backbone``
+    entries the backbone; ``dronet`` DroNet's steering + collision net. The manifest is attached
+    as ``model.zoo_manifest``.
+    """
+    manifest = info(name)
+    path = entry_file(manifest, progress=progress)
+    state, _ = load_state(path, manifest.name)
+    model = build_model(manifest)
+    _fit(model, state, manifest, path)
+    model.zoo_manifest = manifest
+    model.eval()
+    return model.to(device) if device is not None else model
+
+
+def verify(*, progress: bool = False) -> builtins.list[tuple[str, Path | None, str]]:
+    """Re-hash every shipped and cached file of every entry.
+
+    Returns:
+        ``(entry, file, status)`` per entry: ``ok``, ``missing`` (nothing local yet),
+        ``deleted: ...`` (a cached copy that no longer matched), or ``BAD: ...`` (a shipped file).
+    """
+    rows = []
+    for name, manifest in sorted(manifests().items()):
+        shipped = _shipped_file(manifest)
+        target = cached_file(manifest)
+        path = shipped if shipped is not None and shipped.is_file() else target
+        if not path.is_file():
+            rows.append((name, None, "missing"))
+            continue
+        try:
+            if manifest.needs_import:
+                recorded = _imported_hash(manifest)
+                if recorded is None:
+                    # Nothing to check it against: like a bad copy, it goes (the cache's own).
+                    path.unlink(missing_ok=True)
+                    raise ZooError(
+                        f"zoo entry {name}: {path} has no import record ({IMPORTED}); it was "
+                        "deleted; import it again"
+                    )
+                verify_file(path, recorded[0], entry=name, size=recorded[1], delete_bad=True)
+            else:
+                verify_file(
+                    path,
+                    manifest.file["sha256"],
+                    entry=name,
+                    size=manifest.file.get("size"),
+                    delete_bad=path != shipped,
+                )
+            rows.append((name, path, "ok"))
+        except ZooError as e:
+            rows.append((name, path, ("BAD: " if path == shipped else "deleted: ") + str(e)))
+    return rows
+
+
+def record_import(manifest: Manifest, path: Path, source: Path, **details) -> None:
+    """Remember the hash of a file converted into the cache by ``zoo import``."""
+    record = {"sha256": sha256_file(path), "size": path.stat().st_size, "source": str(source)}
+    record.update(details)
+    (path.parent / IMPORTED).write_text(json.dumps(record, indent=2))
+
+
+def zoo_architecture(name: str, given: dict, defaults: dict) -> tuple[Manifest, dict]:
+    """The constructor arguments of a ``TTCModule`` holding ttcnet entry ``name``.
+
+    Args:
+        given: The arguments the caller passed (architecture, frames, image size, horizon).
+        defaults: The constructor's defaults; a given value that is neither the default nor the
+            entry's own is a conflict.
+
+    Raises:
+        ZooError: For an entry that is not a whole TTCNet.
+        ValueError: For a conflicting argument (named, with both values).
+    """
+    manifest = info(name)
+    if manifest.kind != "ttcnet":
+        raise ZooError(
+            f"zoo entry {name!r} holds a {manifest.kind}, not a whole TTCNet; use it as a "
+            f"backbone initialisation: backbone_args: {{pretrained: zoo:{name}}}"
+        )
+    m = manifest.model
+    arch = {
+        "backbone": m["backbone"],
+        "backbone_args": dict(m.get("backbone_args") or {}),
+        "fuser": m["fuser"],
+        "fuser_args": dict(m.get("fuser_args") or {}),
+        "head": m["head"],
+        "head_args": dict(m.get("head_args") or {}),
+        "num_frames": int(m["num_frames"]),
+        "image_size": manifest.image_size[0],
+        "horizon_s": float(m.get("horizon_s", 6.0)),
+    }
+    for key, value in given.items():
+        default = defaults.get(key)
+        same_as_default = value == default or (key.endswith("_args") and not value and not default)
+        if not same_as_default and value != arch[key]:
+            raise ValueError(
+                f"model.{key}={value!r} conflicts with zoo entry {name!r} ({key}={arch[key]!r}); "
+                "leave it out to take the entry's"
+            )
+    arch["target_mean"] = float(m["target_mean"])
+    return manifest, arch
+
+
+def load_weights_into(module: nn.Module, manifest: Manifest, *, progress: bool = True) -> Path:
+    """Load the entry's verified file into ``module`` (same architecture); return the file."""
+    path = entry_file(manifest, progress=progress)
+    state, _ = load_state(path, manifest.name)
+    _fit(module, state, manifest, path)
+    return path

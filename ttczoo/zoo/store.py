@@ -1,0 +1,308 @@
+"""Fetching and verifying zoo files on disk.
+
+Zoo files live under ``$TTCZOO_HOME/zoo/<entry name>/<file name>`` (``TTCZOO_HOME`` defaults to
+``~/.cache/ttczoo``). This module does not build those paths itself: the caller passes ``dest``,
+and :func:`zoo_cache_dir` gives the root.
+
+A file at ``dest`` is always complete and verified: downloads go to a temporary
+``<file name>.part-<random>`` in the same folder, are hashed while written, and are renamed onto
+``dest`` only once the size and sha256 match. Set ``TTCZOO_OFFLINE=1`` to forbid network access;
+``file://`` URLs and local paths still work then.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import http.client
+import logging
+import os
+import re
+import tempfile
+import urllib.error
+import urllib.parse
+import urllib.request
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import BinaryIO
+
+from tqdm.auto import tqdm
+
+from ttczoo.data.cache import ttczoo_home
+from ttczoo.zoo.errors import ZooError
+
+__all__ = ["fetch", "is_offline", "sha256_file", "verify_file", "zoo_cache_dir"]
+
+log = logging.getLogger(__name__)
+
+_CHUNK = 1 << 20  # 1 MiB
+_SHA256_RE = re.compile(r"[0-9a-f]{64}")
+_TRUE = {"1", "true", "yes", "on"}
+
+
+def zoo_cache_dir() -> Path:
+    """The zoo's cache root, ``$TTCZOO_HOME/zoo``; not created here."""
+    return ttczoo_home() / "zoo"
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    """The hex sha256 of a file, read in 1 MiB chunks so large checkpoints never sit in memory."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def is_offline() -> bool:
+    """Whether ``TTCZOO_OFFLINE`` is set to 1, true, yes or on (any case)."""
+    return os.environ.get("TTCZOO_OFFLINE", "").strip().lower() in _TRUE
+
+
+def _expected_sha256(sha256: str, entry: str) -> str:
+    """The expected digest in lower case; a malformed one is a manifest bug, said up front."""
+    value = str(sha256).strip().lower()
+    if not _SHA256_RE.fullmatch(value):
+        raise ZooError(
+            f"zoo entry {entry}: {sha256!r} is not a sha256 (64 hex digits); fix the manifest"
+        )
+    return value
+
+
+def verify_file(
+    path: str | os.PathLike,
+    sha256: str,
+    *,
+    entry: str,
+    size: int | None = None,
+    delete_bad: bool = False,
+) -> None:
+    """Check that a file has the expected size and sha256.
+
+    Args:
+        path: the file to check.
+        sha256: expected hex digest.
+        entry: zoo entry name, for the message.
+        size: expected size in bytes; checked first, since it is free.
+        delete_bad: remove the file when it does not match.
+
+    Raises:
+        ZooError: the file is missing, or its size or hash differ; the message names the entry,
+            the file, and the expected and found values.
+    """
+    path = Path(path)
+    expected = _expected_sha256(sha256, entry)
+    if not path.is_file():
+        raise ZooError(f"zoo entry {entry}: {path} does not exist")
+    problem = None
+    found_size = path.stat().st_size
+    if size is not None and found_size != size:
+        problem = f"expected {size} bytes, found {found_size} bytes"
+    else:
+        found = sha256_file(path)
+        if found != expected:
+            problem = f"expected sha256 {expected}, found {found}"
+    if problem is None:
+        return
+    if delete_bad:
+        path.unlink(missing_ok=True)
+        action = "it was deleted; fetch it again"
+    else:
+        action = "delete it and fetch it again"
+    raise ZooError(f"zoo entry {entry}: {path} is not the published file ({problem}); {action}")
+
+
+def _local_source(url: str) -> Path | None:
+    """The local path a ``file://`` URL or plain path names; None for http(s)."""
+    parsed = urllib.parse.urlparse(url)
+    scheme = parsed.scheme.lower()
+    if scheme in ("http", "https"):
+        return None
+    if scheme == "file":
+        return Path(urllib.request.url2pathname(parsed.path))
+    # One letter is a Windows drive ("C:\\..."), not a scheme.
+    if scheme == "" or len(scheme) == 1:
+        return Path(url).expanduser()
+    raise ZooError(f"unsupported URL {url}: use http://, https://, file:// or a local path")
+
+
+def _get_by_hand(url: str, dest: Path) -> str:
+    return f"download {url} and put it at {dest}"
+
+
+def _copy_local(source: Path, out: BinaryIO, update: Callable[[bytes], None]) -> int:
+    """Copy a local file into ``out`` chunk by chunk; returns the bytes copied."""
+    received = 0
+    with open(source, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            out.write(chunk)
+            update(chunk)
+            received += len(chunk)
+    return received
+
+
+def _chunks(response: http.client.HTTPResponse) -> Iterator[bytes]:
+    """The response body in chunks; a short body surfaces as IncompleteRead or an early end."""
+    while chunk := response.read(_CHUNK):
+        yield chunk
+
+
+def fetch(
+    url: str,
+    dest: str | os.PathLike,
+    *,
+    sha256: str,
+    entry: str,
+    size: int | None = None,
+    progress: bool = True,
+    timeout_s: float = 30.0,
+) -> Path:
+    """Make ``dest`` hold the verified file from ``url``, downloading it only when needed.
+
+    Args:
+        url: ``http://``, ``https://``, ``file://`` URL or a local path.
+        dest: where the file goes, normally ``zoo_cache_dir() / entry / file name``; its folder
+            is created as needed.
+        sha256: expected hex digest of the file.
+        entry: zoo entry name, for messages.
+        size: expected size in bytes, if the manifest knows it.
+        progress: show a tqdm progress bar while downloading.
+        timeout_s: socket timeout for connecting and for each read, so a dead server fails
+            instead of hanging.
+
+    Returns:
+        ``dest``, verified. A ``dest`` that already verifies is returned without any network
+        access; one that does not is deleted and fetched again.
+
+    Raises:
+        ZooError: offline with no usable file, network or HTTP error, truncated download or
+            hash mismatch. Nothing is left at ``dest`` and no temporary file remains.
+    """
+    dest = Path(dest)
+    expected = _expected_sha256(sha256, entry)
+    if dest.is_file():
+        try:
+            verify_file(dest, expected, entry=entry, size=size, delete_bad=True)
+            return dest
+        except ZooError as err:
+            log.warning("%s. Fetching it again from %s", err, url)
+
+    source = _local_source(url)
+    if source is None and is_offline():
+        raise ZooError(
+            f"zoo entry {entry} is not in the cache and TTCZOO_OFFLINE is set, so it was not "
+            f"downloaded; {_get_by_hand(url, dest)}, or run `python -m ttczoo zoo get {entry}` "
+            "once online"
+        )
+    if source is not None and not source.is_file():
+        raise ZooError(f"zoo entry {entry}: {source} does not exist; {_get_by_hand(url, dest)}")
+
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    # Same folder as dest, so os.replace is an atomic rename on one filesystem.
+    fd, tmp_name = tempfile.mkstemp(prefix=dest.name + ".part-", dir=dest.parent)
+    tmp = Path(tmp_name)
+    digest = hashlib.sha256()
+    try:
+        with os.fdopen(fd, "wb") as out:
+            if source is not None:
+                received = _copy_local(source, out, digest.update)
+                total = size
+            else:
+                received, total = _download(
+                    url,
+                    dest,
+                    out,
+                    digest.update,
+                    entry=entry,
+                    size=size,
+                    progress=progress,
+                    timeout_s=timeout_s,
+                )
+        if total is not None and received < total:
+            raise ZooError(
+                f"truncated download of {entry}: got {received} of {total} bytes from {url}; "
+                f"try again, or {_get_by_hand(url, dest)}"
+            )
+        if size is not None and received != size:
+            raise ZooError(
+                f"zoo entry {entry}: {url} has {received} bytes but the manifest says {size}; "
+                "the file was deleted. The published file or the manifest is wrong"
+            )
+        found = digest.hexdigest()
+        if found != expected:
+            raise ZooError(
+                f"zoo entry {entry}: the file from {url} is corrupt (expected sha256 {expected}, "
+                f"found {found}); the file was deleted. Try again; if it persists, the published "
+                "file or the manifest is wrong"
+            )
+        os.replace(tmp, dest)
+    finally:
+        # After a successful replace tmp is gone; otherwise drop the partial file.
+        tmp.unlink(missing_ok=True)
+    return dest
+
+
+def _download(
+    url: str,
+    dest: Path,
+    out: BinaryIO,
+    update: Callable[[bytes], None],
+    *,
+    entry: str,
+    size: int | None,
+    progress: bool,
+    timeout_s: float,
+) -> tuple[int, int | None]:
+    """Stream ``url`` into ``out``; returns (bytes received, bytes expected or None)."""
+    received = 0
+    total = size
+    request = urllib.request.Request(url, headers={"User-Agent": "ttczoo"})
+    try:
+        with urllib.request.urlopen(request, timeout=timeout_s) as response:
+            length = response.headers.get("Content-Length")
+            if length is not None and length.strip().isdigit():
+                # Trust whichever promise is larger, so a short body is caught either way.
+                total = max(int(length), size or 0)
+            with tqdm(
+                total=total,
+                unit="B",
+                unit_scale=True,
+                unit_divisor=1024,
+                desc=entry,
+                disable=not progress,
+                leave=False,
+            ) as bar:
+                try:
+                    for chunk in _chunks(response):
+                        out.write(chunk)
+                        update(chunk)
+                        received += len(chunk)
+                        bar.update(len(chunk))
+                except http.client.IncompleteRead as err:
+                    # A chunked body announces no total; say what we know.
+                    got = received + len(err.partial)
+                    if total is None and err.expected:
+                        total = got + err.expected
+                    if total:
+                        what = f"got {got} of {total} bytes from {url}"
+                    else:
+                        what = f"got {got} bytes from {url} before the body broke off"
+                    raise ZooError(
+                        f"truncated download of {entry}: {what}; "
+                        f"try again, or {_get_by_hand(url, dest)}"
+                    ) from err
+    except urllib.error.HTTPError as err:
+        err.close()
+        reason = f"HTTP {err.code} {err.reason}"
+        raise _network_error(entry, url, dest, reason) from err
+    except urllib.error.URLError as err:
+        raise _network_error(entry, url, dest, str(err.reason)) from err
+    except (TimeoutError, ConnectionError, http.client.HTTPException) as err:
+        raise _network_error(entry, url, dest, str(err) or type(err).__name__) from err
+    return received, total
+
+
+def _network_error(entry: str, url: str, dest: Path, reason: str) -> ZooError:
+    return ZooError(
+        f"could not download zoo entry {entry} from {url}: {reason}; check the network and try "
+        f"again, or {_get_by_hand(url, dest)}"
+    )
