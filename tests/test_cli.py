@@ -145,9 +145,21 @@ def _repo_config(name):
 
 
 def test_data_summary_applies_dotted_overrides_on_the_config(tiny_recordings, capsys):
-    main(["data", "--config", str(_repo_config("quickstart.yaml")), "--data.world", "null",
-          "--data.recordings", str(tiny_recordings), "--data.num_frames", "3",
-          "--data.window_step", "1"])
+    main(
+        [
+            "data",
+            "--config",
+            str(_repo_config("quickstart.yaml")),
+            "--data.world",
+            "null",
+            "--data.recordings",
+            str(tiny_recordings),
+            "--data.num_frames",
+            "3",
+            "--data.window_step",
+            "1",
+        ]
+    )
     out = capsys.readouterr().out
     assert "targets per horizon bucket" in out
     assert "6 recordings, 480 frames" in out

@@ -1,8 +1,8 @@
 # Zoo entry resnet8_concat6.synth: the quickstart recipe (DroNet's ResNet-8, RGB, + the paper's
-# concat fuser over 6 frames) trained twice as long on the ttc-synth benchmark's training split.
+# concat fuser over 6 frames) on the ttc-synth benchmark's training split (210 recordings).
 seed_everything: 0
 trainer:
-  max_epochs: 20
+  max_epochs: 12
   accelerator: auto
   devices: 1
   log_every_n_steps: 20
@@ -30,7 +30,7 @@ model:
   lr_scheduler:
     class_path: torch.optim.lr_scheduler.CosineAnnealingLR
     init_args:
-      T_max: 20
+      T_max: 12
 data:
   benchmark: ttc-synth   # fixed world and split (ttczoo/data/benchmark.py); test scores every window
   num_frames: 6
@@ -39,6 +39,6 @@ data:
   num_workers: 2
   flip_p: 0.5
   stereo: true
-  window_step: 4        # neighbouring windows are near-duplicates; every 4th keeps epochs short
+  window_step: 8        # neighbouring windows are near-duplicates; every 8th keeps epochs short
   eval_window_step: 4   # validation only: the benchmark's test split always scores every window
 test_after_fit: true

@@ -1,5 +1,5 @@
 # Zoo entry resnet8_concat6_gaussian.synth: as resnet8_concat6.synth, with the gaussian head
-# (mean + log-variance, Gaussian NLL: an interval with each TTC) and 12 epochs instead of 20.
+# (mean + log-variance, Gaussian NLL): an interval with each TTC.
 seed_everything: 0
 trainer:
   max_epochs: 12
@@ -39,6 +39,6 @@ data:
   num_workers: 2
   flip_p: 0.5
   stereo: true
-  window_step: 4        # neighbouring windows are near-duplicates; every 4th keeps epochs short
+  window_step: 8        # neighbouring windows are near-duplicates; every 8th keeps epochs short
   eval_window_step: 4   # validation only: the benchmark's test split always scores every window
 test_after_fit: true

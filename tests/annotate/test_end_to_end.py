@@ -76,8 +76,7 @@ def _check(labels, dists, sims, raw) -> dict:
     assert result["ttc_within"][0.5] >= 0.99, result
     assert result["ttc_mae_s"] <= 0.06, result
     causes = [
-        explain_disagreement(sims[r], k, ann, truths[r])
-        for r, k, _, ann in result["disagreements"]
+        explain_disagreement(sims[r], k, ann, truths[r]) for r, k, _, ann in result["disagreements"]
     ]
     assert set(causes) <= {"threshold"}, list(zip(result["disagreements"], causes))
     return result

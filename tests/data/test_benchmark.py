@@ -20,13 +20,13 @@ def test_ttc_synth_is_fixed_and_defined_on_this_world_version():
     w = TTC_SYNTH.world
     assert (w.seed, w.num_recordings, w.duration_s, w.image_size, w.stereo) == (
         2019,
-        240,
+        600,
         20.0,
         64,
         True,
     )
     params = TTC_SYNTH.params()
-    assert params["world"]["num_recordings"] == 240 and params["test_window_step"] == 1
+    assert params["world"]["num_recordings"] == 600 and params["test_window_step"] == 1
 
 
 def test_unknown_benchmark_and_version_are_named():

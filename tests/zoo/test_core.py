@@ -251,15 +251,17 @@ def test_bad_cached_copy_is_deleted_then_fetched_again(zoo, tmp_path) -> None:
     cached.parent.mkdir(parents=True)
     shutil.copy2(source, cached)
     _flip_byte(cached)
-    found = sha256_file(cached)
+    bad = sha256_file(cached)
+    # Without downloads the bad copy is an error, and deleted.
     with pytest.raises(ZooError) as err:
-        ttczoo.zoo.load("x.tiny")
-    assert f"expected sha256 {data['file']['sha256']}, found {found}" in str(err.value)
+        ttczoo.zoo.entry_file("x.tiny", download=False)
+    assert f"expected sha256 {data['file']['sha256']}, found {bad}" in str(err.value)
     assert not cached.exists()
-    net = ttczoo.zoo.load("x.tiny")  # fetched again from its URL
-    assert cached.is_file() and torch.equal(
-        net.head.layers[1].weight, state["head.layers.1.weight"]
-    )
+    shutil.copy2(source, cached)
+    _flip_byte(cached)
+    net = ttczoo.zoo.load("x.tiny")  # the bad copy is replaced from the entry's URL at once
+    assert sha256_file(cached) == data["file"]["sha256"]
+    assert torch.equal(net.head.layers[1].weight, state["head.layers.1.weight"])
 
 
 def test_missing_shipped_file_says_where_to_put_it(repo_copy) -> None:

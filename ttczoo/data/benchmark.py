@@ -74,15 +74,18 @@ class DataBenchmark:
 TTC_SYNTH = DataBenchmark(
     name="ttc-synth",
     version=1,
+    # Most recordings go to test: the error of a model's MAE is set by the number of distinct
+    # test recordings (windows of one recording are strongly correlated), and 48 of them gave a
+    # standard error of 0.04 s for the difference of two models (benchmarks/zoo_reproduce.py).
     world=SyntheticWorld(
-        seed=2019, num_recordings=240, duration_s=20.0, image_size=64, stereo=True
+        seed=2019, num_recordings=600, duration_s=20.0, image_size=64, stereo=True
     ),
     world_version=2,
-    val_fraction=0.1,
-    test_fraction=0.2,
+    val_fraction=0.05,
+    test_fraction=0.6,
     split_seed=0,
     test_window_step=1,
-    description="synthetic hallways, 240 recordings x 20 s at 64 px, test = 48 recordings",
+    description="synthetic hallways, 600 recordings x 20 s at 64 px; test = 360 recordings",
 )
 
 BENCHMARKS: dict[str, DataBenchmark] = {TTC_SYNTH.name: TTC_SYNTH}

@@ -158,10 +158,10 @@ def entry_file(name: str | Manifest, *, download: bool = True, progress: bool = 
             )
         verify_file(target, recorded[0], entry=manifest.name, size=recorded[1], delete_bad=True)
         return target
-    if target.is_file():
+    url = manifest.file.get("url")
+    if target.is_file() and (url is None or not download):
         verify_file(target, sha, entry=manifest.name, size=size, delete_bad=True)
         return target
-    url = manifest.file.get("url")
     if url is None:
         where = shipped if shipped is not None else target
         raise ZooError(f"zoo entry {manifest.name!r}: its file is missing; put it at {where}")
@@ -170,6 +170,7 @@ def entry_file(name: str | Manifest, *, download: bool = True, progress: bool = 
             f"zoo entry {manifest.name!r} is not in the cache ({target}); "
             f"run `python -m ttczoo zoo get {manifest.name}`"
         )
+    # fetch returns a good cached copy at once and replaces a bad one.
     return fetch(url, target, sha256=sha, entry=manifest.name, size=size, progress=progress)
 
 
