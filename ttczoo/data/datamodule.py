@@ -13,6 +13,7 @@ its right camera, used as stereo augmentation for training only) always stay in 
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Literal
 
@@ -133,12 +134,10 @@ class ClipDataModule(L.LightningDataModule):
         self.benchmark = get_benchmark(benchmark) if benchmark is not None else None
         if self.benchmark is not None:
             self.benchmark.check_world_version()
-            fixed = {
-                "val_fraction": (val_fraction, 0.15),
-                "test_fraction": (test_fraction, 0.15),
-                "split_seed": (split_seed, 0),
-            }
-            changed = [k for k, (v, default) in fixed.items() if v != default]
+            defaults = inspect.signature(ClipDataModule.__init__).parameters
+            fixed = {"val_fraction": val_fraction, "test_fraction": test_fraction}
+            fixed["split_seed"] = split_seed
+            changed = [k for k, v in fixed.items() if v != defaults[k].default]
             if changed:
                 raise ValueError(
                     f"benchmark {self.benchmark.label} fixes the split; do not set "

@@ -27,6 +27,7 @@ __all__ = [
     "IMPORTED",
     "build_model",
     "cached_file",
+    "check_fit",
     "entry_file",
     "get",
     "info",
@@ -237,8 +238,10 @@ def build_model(manifest: Manifest) -> nn.Module:
         raise ZooError(f"zoo entry {manifest.name!r}: cannot build its architecture: {e}") from e
 
 
-def _fit(module: nn.Module, state: dict[str, Tensor], manifest: Manifest, path: Path) -> None:
-    own = module.state_dict()
+def check_fit(
+    own: dict[str, Tensor], state: dict[str, Tensor], manifest: Manifest, path: Path
+) -> None:
+    """Raise a ZooError naming the keys and shapes in which ``state`` does not fit ``own``."""
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     wrong = [
@@ -261,6 +264,10 @@ def _fit(module: nn.Module, state: dict[str, Tensor], manifest: Manifest, path: 
             + " | ".join(parts)
             + (" (and more)" if more else "")
         )
+
+
+def _fit(module: nn.Module, state: dict[str, Tensor], manifest: Manifest, path: Path) -> None:
+    check_fit(module.state_dict(), state, manifest, path)
     module.load_state_dict(state, strict=True)
 
 

@@ -24,6 +24,7 @@ from ttczoo.zoo.core import _fit as fit_state
 from ttczoo.zoo.core import (
     build_model,
     cached_file,
+    check_fit,
     info,
     load_state,
     record_import,
@@ -79,6 +80,19 @@ def _git_commit() -> str | None:
     return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
+def _input_fields(spec, fps: float | None = 10.0, frame_stride: int = 1) -> dict[str, Any]:
+    """A manifest's ``input`` section for a backbone's ``InputSpec``."""
+    return {
+        "image_size": list(spec.image_size),
+        "fps": None if fps is None else float(fps),
+        "frame_stride": int(frame_stride),
+        "channels": spec.channels,
+        "channel_order": "rgb" if spec.channels == 3 else "gray",
+        "mean": [round(m, 6) for m in spec.mean],
+        "std": [round(s, 6) for s in spec.std],
+    }
+
+
 def ttcnet_manifest(
     net,
     *,
@@ -96,7 +110,6 @@ def ttcnet_manifest(
     trained_on: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The fields of a ``ttcnet`` manifest for a built ``TTCNet``."""
-    spec = net.input_spec
     data = {
         "name": name,
         "description": description,
@@ -108,15 +121,7 @@ def ttcnet_manifest(
             "horizon_s": float(horizon_s),
             "parameters": sum(p.numel() for p in net.parameters()),
         },
-        "input": {
-            "image_size": list(spec.image_size),
-            "fps": float(fps),
-            "frame_stride": int(frame_stride),
-            "channels": spec.channels,
-            "channel_order": "rgb" if spec.channels == 3 else "gray",
-            "mean": [round(m, 6) for m in spec.mean],
-            "std": [round(s, 6) for s in spec.std],
-        },
+        "input": _input_fields(net.input_spec, fps, frame_stride),
         "file": {"path": file_name, "sha256": sha256, "size": size, "format": "safetensors"},
         "trained_on": trained_on or {},
         "licence": licence,
@@ -264,32 +269,34 @@ def add_checkpoint(
         raise ZooError(f"{checkpoint}: not a TTCModule checkpoint (no model hyper_parameters)")
     dm_hp = dict(ckpt.get("datamodule_hyper_parameters") or {})
     if benchmark is not None:
-        for key in ("recordings", "world", "h5_files", "videos", "val_fraction"):
+        # The benchmark replaces the run's data source and split.
+        sources = ("recordings", "world", "h5_files", "videos")
+        for key in (*sources, "val_fraction", "test_fraction", "split_seed"):
             dm_hp.pop(key, None)
-        dm_hp.pop("test_fraction", None), dm_hp.pop("split_seed", None)
         dm_hp["benchmark"] = benchmark
-    if dm_hp.get("benchmark"):
-        dm_hp["world"] = None  # older runs also stored the benchmark's world
     if not dm_hp:
         raise ZooError(f"{checkpoint}: holds no datamodule hyper_parameters; pass benchmark=...")
     folder = Path(zoo_dir) if zoo_dir is not None else zoo_dirs()[0]
     manifest_path = folder / f"{name}.yaml"
     if manifest_path.exists() and not overwrite:
         raise ZooError(f"{manifest_path} exists; pass overwrite=True (--overwrite) to replace it")
-    from ttczoo.module import TTCModule
+    from ttczoo.models import create_model
 
-    module = TTCModule(
-        **{k: hp.get(k) for k in _ARCH_KEYS},
+    net = create_model(
+        hp["backbone"],
+        hp["fuser"],
+        hp["head"],
         num_frames=int(hp["num_frames"]),
         image_size=hp.get("image_size"),
+        backbone_args=hp.get("backbone_args"),
+        fuser_args=hp.get("fuser_args"),
+        head_args=hp.get("head_args"),
         target_mean=float(hp.get("target_mean", 0.0)),
-        horizon_s=float(hp.get("horizon_s", 6.0)),
     )
     state = {
         k.removeprefix("net."): v for k, v in ckpt["state_dict"].items() if k.startswith("net.")
     }
-    module.net.load_state_dict(state, strict=True)
-    net = module.net
+    net.load_state_dict(state, strict=True)
     weights = folder / f"{name}.safetensors"
     sha, size = save_safetensors(
         net.state_dict(), weights, {"ttczoo_entry": name, "kind": "ttcnet"}
@@ -404,6 +411,11 @@ def import_nearcollision(
             raise ZooError(e.args[0] if e.args else str(e)) from e
         except ValueError as e:
             raise ZooError(str(e)) from e
+        # The converter sized the net from the file: check it is the manifest's architecture
+        # (built on the meta device: shapes only, no 24M-parameter allocation).
+        with torch.device("meta"):
+            expected = build_model(manifest).state_dict()
+        check_fit(expected, module.state_dict(), manifest, file)
     else:
         if not _is_voc_vgg(state):
             raise ZooError(f"{file} is not the VOC VGG-16 that {manifest.name} holds")
@@ -411,8 +423,6 @@ def import_nearcollision(
         features = {k: v for k, v in state.items() if k.startswith("features.")}
         fit_state(module, features, manifest, file)
     target = cached_file(manifest)
-    expected = build_model(manifest)
-    fit_state(expected, module.state_dict(), manifest, file)  # the manifest's architecture
     save_safetensors(
         module.state_dict(), target, {"ttczoo_entry": manifest.name, "kind": manifest.kind}
     )
@@ -428,18 +438,6 @@ PAPER_SOURCE = "https://github.com/aashi7/NearCollision (the authors' release; R
 DRONET_CITATION = (
     "Loquercio, Maqueda, del-Blanco, Scaramuzza. DroNet: Learning to Fly by Driving. IEEE RA-L 2018"
 )
-
-
-def _input_fields(spec, fps: float | None = 10.0) -> dict[str, Any]:
-    return {
-        "image_size": list(spec.image_size),
-        "fps": fps,
-        "frame_stride": 1,
-        "channels": spec.channels,
-        "channel_order": "rgb" if spec.channels == 3 else "gray",
-        "mean": [round(m, 6) for m in spec.mean],
-        "std": [round(s, 6) for s in spec.std],
-    }
 
 
 def paper_manifests() -> dict[str, dict[str, Any]]:
