@@ -210,6 +210,40 @@ def test_first_zoo_folder_wins(tmp_path, monkeypatch) -> None:
     assert ttczoo.zoo.manifests()["x.tiny"].source == a / "x.tiny.yaml"
 
 
+def test_a_broken_manifest_is_skipped_by_name_not_fatal(tmp_path, monkeypatch, capsys) -> None:
+    write_tiny_entry(tmp_path, "x.tiny", seed=1)
+    (tmp_path / "y.broken.yaml").write_text("name: y.broken\n")
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", str(tmp_path))
+    with pytest.warns(UserWarning, match=r"y\.broken\.yaml.*missing field"):
+        assert ttczoo.zoo.list() == ["x.tiny"]
+    with pytest.raises(ZooError, match=r"y\.broken\.yaml.*missing field"):
+        ttczoo.zoo.manifests(strict=True)
+    main(["list"])  # lists the rest, one line on stderr
+    out, err = capsys.readouterr()
+    assert "x.tiny" in out and "y.broken" not in out
+    assert err.strip().startswith("warning: skipped manifest") and "y.broken.yaml" in err
+    skipped = []
+    assert list(ttczoo.zoo.manifests(skipped=skipped)) == ["x.tiny"] and len(skipped) == 1
+    with pytest.raises(SystemExit, match=r"y\.broken\.yaml"):  # verify and table are strict
+        main(["verify"])
+    with pytest.raises(ZooError, match="unknown zoo entry|missing field"):
+        ttczoo.zoo.info("y.broken")
+
+
+def test_list_into_a_closed_pipe_is_quiet(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    code = "from ttczoo.zoo.cli import main; main(['list'])"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    proc.stdout.close()  # the reader is gone before the table is written (`zoo list | head -0`)
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0, err
+    assert "BrokenPipe" not in err and "Traceback" not in err, err
+
+
 # --- hashes ---------------------------------------------------------------------------------
 
 

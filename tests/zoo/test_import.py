@@ -160,6 +160,17 @@ def test_cli_import(sources, capsys) -> None:
     net = ttczoo.zoo.load(MS)
     assert float(net.target_mean) == pytest.approx(2.98)
     assert torch.equal(net.head.layers[4].weight, multistream_state()["final_layer.4.weight"])
+    main(["show", MS])
+    out = capsys.readouterr().out
+    assert f"imported from {sources['ms']}" in out and "--mean" not in out.split("imported")[1]
+    # Another mean goes into the weights; show says the manifest's 2.98 is not the one used.
+    main(["import", "nearcollision", str(sources["ms"]), "--mean", "3.1"])
+    assert float(ttczoo.zoo.load(MS).target_mean) == pytest.approx(3.1)
+    capsys.readouterr()
+    main(["show", MS])
+    assert "with --mean 3.1: the weights' target mean is 3.1 s, not the manifest's 2.98 s" in (
+        capsys.readouterr().out
+    )
 
 
 def test_tampered_import_is_rejected_and_deleted(sources) -> None:

@@ -14,6 +14,7 @@ zoo table [--write README.md | --check README.md]   the README's zoo table
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -26,7 +27,10 @@ __all__ = ["build_parser", "main"]
 def _list(args: argparse.Namespace) -> None:
     from ttczoo.zoo.table import text_table
 
-    print(text_table(core.manifests()))
+    skipped: list[str] = []
+    print(text_table(core.manifests(skipped=skipped)))
+    for problem in skipped:
+        print(f"warning: skipped {problem}", file=sys.stderr)
 
 
 def _where(manifest) -> str:
@@ -44,6 +48,15 @@ def _show(args: argparse.Namespace) -> None:
         print(f"# read from format {manifest.migrated_from}, shown in the current format")
     print(manifest.to_yaml().rstrip())
     print(f"\nfile: {_where(manifest)}")
+    record = core.import_record(manifest) if manifest.needs_import else None
+    if record:
+        print(f"imported from {record.get('source')}")
+        mean, listed = record.get("mean"), manifest.model.get("target_mean")
+        if mean is not None and listed is not None and abs(float(mean) - float(listed)) > 1e-9:
+            print(
+                f"  with --mean {float(mean):g}: the weights' target mean is {float(mean):g} s, "
+                f"not the manifest's {float(listed):g} s; loading uses the weights'"
+            )
     metrics = manifest.metrics
     if metrics and metrics.get("buckets"):
         print(
@@ -120,7 +133,7 @@ def _import(args: argparse.Namespace) -> None:
 def _table(args: argparse.Namespace) -> None:
     from ttczoo.zoo.table import markdown_table, replace_readme_table
 
-    table = markdown_table(core.manifests())
+    table = markdown_table(core.manifests(strict=True))
     target = args.write or args.check
     if target is None:
         print(table)
@@ -187,5 +200,9 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
         args.run(args)
+        sys.stdout.flush()
     except ZooError as e:
         raise SystemExit(f"error: {e}") from None
+    except BrokenPipeError:  # `zoo list | head`: the reader left, which is not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise SystemExit(0) from None

@@ -14,6 +14,7 @@ import builtins
 import difflib
 import json
 import os
+import warnings
 from pathlib import Path
 
 import torch
@@ -30,6 +31,7 @@ __all__ = [
     "check_fit",
     "entry_file",
     "get",
+    "import_record",
     "info",
     "list",
     "load",
@@ -55,14 +57,30 @@ def zoo_dirs() -> builtins.list[Path]:
     return [Path(__file__).resolve().parents[2] / "zoo"]
 
 
-def manifests() -> dict[str, Manifest]:
-    """Every manifest of the zoo folders by name (the first folder wins a duplicate name)."""
+def manifests(
+    *, strict: bool = False, skipped: builtins.list[str] | None = None
+) -> dict[str, Manifest]:
+    """Every manifest of the zoo folders by name (the first folder wins a duplicate name).
+
+    A manifest that cannot be read is skipped, so one broken file in ``$TTCZOO_ZOO_DIR`` does not
+    hide the rest: its error (file and field) is appended to ``skipped`` when given, else
+    issued as a warning; ``strict`` raises it instead.
+    """
     out: dict[str, Manifest] = {}
     for folder in zoo_dirs():
         if not folder.is_dir():
             continue
         for path in sorted(folder.glob("*.yaml")):
-            manifest = read_manifest(path)
+            try:
+                manifest = read_manifest(path)
+            except ZooError as e:
+                if strict:
+                    raise
+                if skipped is None:
+                    warnings.warn(f"skipped a zoo manifest: {e}", stacklevel=2)
+                else:
+                    skipped.append(str(e))
+                continue
             out.setdefault(manifest.name, manifest)
     return out
 
@@ -111,6 +129,16 @@ def _shipped_file(manifest: Manifest) -> Path | None:
     if not path or manifest.source is None:
         return None
     return (manifest.source.parent / path).resolve()
+
+
+def import_record(manifest: Manifest) -> dict | None:
+    """What ``zoo import`` recorded for the entry's cached file (source, hash, mean), if any."""
+    record = _cache_dir(manifest) / IMPORTED
+    try:
+        data = json.loads(record.read_text()) if record.is_file() else None
+    except ValueError:
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def _imported_hash(manifest: Manifest) -> tuple[str, int] | None:
@@ -306,7 +334,7 @@ def verify(*, progress: bool = False) -> builtins.list[tuple[str, Path | None, s
         ``deleted: ...`` (a cached copy that no longer matched), or ``BAD: ...`` (a shipped file).
     """
     rows = []
-    for name, manifest in sorted(manifests().items()):
+    for name, manifest in sorted(manifests(strict=True).items()):
         shipped = _shipped_file(manifest)
         target = cached_file(manifest)
         path = shipped if shipped is not None and shipped.is_file() else target
