@@ -16,6 +16,7 @@ from ttczoo.annotate import (
     annotate_recording,
     box_distances,
     frame_label,
+    nearest_layer_median,
 )
 from ttczoo.data.mat import write_raw_mat
 from ttczoo.data.recordings import Recording, is_complete_recording
@@ -74,6 +75,34 @@ def test_box_distances_median_and_nan():
     assert side[0] == pytest.approx(np.hypot(0.6, 0.08))
     assert box_distances(np.zeros((0, 5)), cloud, CALIB).shape == (0,)
     assert np.isnan(box_distances(boxes, np.zeros((0, 3)), CALIB)).all()
+
+
+def test_nearest_layer_median_leaves_out_the_background():
+    rng = np.random.default_rng(0)
+    person = rng.normal(0.95, 0.015, 600)  # a person's surface near 1 m
+    hallway = rng.uniform(1.4, 6.0, 400)  # background beside and behind them in the box
+    mixed = np.r_[person, hallway]
+    assert np.median(mixed) > np.median(person) + 0.01  # the paper's median reads long
+    assert nearest_layer_median(mixed) == pytest.approx(np.median(person), abs=0.005)
+    # A person at arm's length filling the box: a quarter of the points, the rest the hallway.
+    close = np.r_[rng.normal(0.3, 0.01, 250), rng.uniform(2.0, 5.0, 750)]
+    assert np.median(close) > 2.0 and nearest_layer_median(close) == pytest.approx(0.3, abs=0.01)
+    # A few stray near returns do not become the layer (the front is a quantile, not the minimum).
+    strays = np.r_[[0.2, 0.25], person]
+    assert nearest_layer_median(strays) == pytest.approx(np.median(person), abs=0.005)
+    # One layer only: the median itself; a wall just behind (within the depth) stays in.
+    assert nearest_layer_median(person) == pytest.approx(np.median(person))
+    assert nearest_layer_median(np.r_[person, np.full(50, 1.1)], depth_m=0.3) > np.median(person)
+    assert np.isnan(nearest_layer_median(np.zeros(0)))
+
+
+def test_box_distances_rules():
+    boxes = np.array([[0, 0, 100, 80, 1]])
+    cloud = np.array([[0.9, 0, 0], [0.92, 0, 0], [0.94, 0, 0], [3.0, 0, 0], [4.0, 0, 0]] * 5)
+    assert box_distances(boxes, cloud, CALIB)[0] == pytest.approx(0.94)
+    assert box_distances(boxes, cloud, CALIB, rule="nearest")[0] == pytest.approx(0.92)
+    with pytest.raises(ValueError, match="'mean'.*median.*nearest"):
+        box_distances(boxes, cloud, CALIB, rule="mean")
 
 
 def test_frame_label():
@@ -267,6 +296,19 @@ def test_cli(tmp_path, capsys):
     rec = Recording(tmp_path / "out" / "a")
     assert rec.labels.tolist() == [1, 1, 0, 1, 1, 0] and rec.width == 16
     assert "1 recording(s)" in capsys.readouterr().out
+    meta = json.loads((tmp_path / "out" / "a" / "meta.json").read_text())
+    assert meta["extra"]["annotation"]["box_distance"] == "median"
+    main(args[:-2] + ["--box-distance", "nearest", "--out", str(tmp_path / "near")])
+    meta = json.loads((tmp_path / "near" / "a" / "meta.json").read_text())
+    assert meta["extra"]["annotation"]["box_distance"] == "nearest"
+    np.testing.assert_allclose(
+        Recording(tmp_path / "near" / "a").min_distance_m,
+        [3.0, 2.0, np.nan, 0.9, 0.7, np.nan],
+        atol=0.01,
+    )
+    with pytest.raises(SystemExit):
+        main(args + ["--box-distance", "mean"])
+    assert "invalid choice: 'mean'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(args[:3] + ["--detector", "frcnn", "--out", str(tmp_path / "o2")])
     assert "--detector-weights" in capsys.readouterr().err

@@ -5,9 +5,10 @@ The world writes its recordings as the released data would be (MATLAB v5 and v7.
 annotation pipeline must give back the world's near-collision labels and TTC targets.
 
 The released labels are measured from the LIDAR, so the truth here is the world's rule with its
-exact surface distances taken from the LIDAR's origin (``sensor_truth``). The LIDAR median over a
-box also holds background points and range noise (about 1-2 cm near 1 m), so a near collision
-can start a frame earlier or later: every mislabelled frame must sit at the 1 m threshold.
+exact surface distances taken from the LIDAR's origin (``sensor_truth``). The paper's median over
+a box also holds the background in the box (it reads about 3 cm long near 1 m), so a near
+collision can start a frame later: every mislabelled frame must sit at the 1 m threshold. The
+``nearest`` rule (median of the box's nearest layer of points) must remove most of that bias.
 """
 
 from __future__ import annotations
@@ -123,3 +124,37 @@ def test_cli_annotate_matches(tmp_path, sims, raw_dirs):
     cli.main(args)
     labels, dists = _annotated(out)
     _check(labels, dists, sims, raw)
+
+
+def _near_error(raw, dists) -> np.ndarray:
+    """Annotated minus true distance where the truth is within 0.3 m of 1 m."""
+    true_d = np.concatenate([t["min_distance_m"] for t in load_truth(raw)])
+    ann_d = np.concatenate(dists)
+    near = np.isfinite(ann_d) & (np.abs(true_d - 1.0) < 0.3)
+    assert near.sum() >= 10
+    return ann_d[near] - true_d[near]
+
+
+def test_nearest_layer_rule_is_unbiased_and_onsets_agree(tmp_path, sims, raw_dirs):
+    raw = raw_dirs("7.3")
+    calib = load_calibration(raw / CALIBRATION)
+    errors, results = {}, {}
+    for rule in ("median", "nearest"):
+        out = tmp_path / rule
+        annotate_folder(
+            raw,
+            out,
+            calib=calib,
+            boxes_dir=raw / BOXES,
+            nms_iou=None,
+            progress=False,
+            box_distance=rule,
+        )
+        labels, dists = _annotated(out)
+        results[rule] = _check(labels, dists, sims, raw)
+        errors[rule] = _near_error(raw, dists)
+    # The whole box's median reads long (background in the box); the nearest layer does not.
+    assert np.median(errors["median"]) > 0.01, np.median(errors["median"])
+    assert abs(np.median(errors["nearest"])) < 0.01, np.median(errors["nearest"])
+    assert results["nearest"]["ttc_within"][0.1] >= 0.99, results["nearest"]
+    assert results["nearest"]["ttc_mae_s"] <= results["median"]["ttc_mae_s"] + 1e-9

@@ -18,7 +18,9 @@ from ttczoo.data.world_lidar import (
     surface_distance,
 )
 from ttczoo.data.world_people import Pedestrian
+from ttczoo.data.world_raw import DISAGREEMENT_CAUSES, explain_disagreement
 from ttczoo.data.world_scene import Camera, Hallway
+from ttczoo.data.world_truth import near_collision_labels
 
 #: LIDAR at the camera, level: LIDAR x forward, y left, z up -> OpenCV x right, y down, z forward.
 LEVEL = np.array([[0.0, -1.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0]])
@@ -226,3 +228,34 @@ def test_surface_distance_ellipse_orientation_inside_and_absent():
     got = surface_distance(shape, np.zeros((4, 2)))
     assert 1.9 < got[0] < 1.92 and 1.75 < got[1] < 1.8
     assert got[2] == 0.0 and np.isnan(got[3])
+
+
+def _one_frame(distances, in_view, visibility):
+    """A stand-in recording of one frame: per-person truth, in-view flags and visibility."""
+    from types import SimpleNamespace
+
+    d = np.array([distances], np.float64)
+    view = np.array([in_view], bool)
+    labels, closest = near_collision_labels(np.nan_to_num(d, nan=np.inf), view)
+    sim = SimpleNamespace(in_view=view, visibility=np.array([visibility], np.float64))
+    return sim, {"near_collision": labels, "min_distance_m": closest, "distances": d}
+
+
+@pytest.mark.parametrize(
+    ("distances", "in_view", "visibility", "annotated_m", "cause"),
+    [
+        ([0.97, 3.0], [True, True], [1.0, 1.0], 1.02, "threshold"),  # both near 1 m
+        ([0.6, 3.0], [True, True], [0.0, 1.0], 3.0, "hidden"),  # the near one has no pixels
+        ([0.6, 3.0], [False, True], [0.4, 1.0], 0.6, "unboxed"),  # out of the view test
+        ([0.2, 3.0], [False, True], [0.0, 1.0], 0.4, "unboxed"),
+        ([0.3, 3.0], [True, True], [1.0, 1.0], 3.4, "fills box"),  # box reads the hallway
+        ([0.3, 3.0], [True, True], [1.0, 1.0], float("nan"), "missed"),  # no box, or no point
+        ([1.02, 0.99], [True, True], [1.0, 1.0], float("nan"), "missed"),
+        ([0.7, 3.0], [True, True], [1.0, 1.0], 1.6, "other"),
+        ([2.0, 3.0], [True, True], [1.0, 1.0], 0.5, "other"),
+    ],
+)
+def test_explain_disagreement(distances, in_view, visibility, annotated_m, cause):
+    sim, truth = _one_frame(distances, in_view, visibility)
+    assert cause in DISAGREEMENT_CAUSES
+    assert explain_disagreement(sim, 0, annotated_m, truth) == cause

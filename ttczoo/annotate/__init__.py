@@ -11,12 +11,14 @@ Raw ``.mat`` reading lives in :mod:`ttczoo.data.mat`. This package never imports
 """
 
 from ttczoo.annotate.annotate import (
+    BOX_DISTANCE_RULES,
     NEAR_COLLISION_M,
     AnnotationError,
     annotate_folder,
     annotate_recording,
     box_distances,
     frame_label,
+    nearest_layer_median,
 )
 from ttczoo.annotate.boxes import (
     BoxFileError,
@@ -34,6 +36,7 @@ from ttczoo.annotate.detectors import (
 )
 
 __all__ = [
+    "BOX_DISTANCE_RULES",
     "NEAR_COLLISION_M",
     "PRESETS",
     "AnnotationError",
@@ -51,6 +54,7 @@ __all__ = [
     "frame_label",
     "load_calibration",
     "make_detector",
+    "nearest_layer_median",
     "read_box_dir",
     "read_box_file",
 ]

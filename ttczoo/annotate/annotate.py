@@ -2,7 +2,8 @@
 
 The rule of Manglik et al. (IROS 2019; DESIGN.md §6): a box's distance is the median of the
 horizontal LIDAR distance ``sqrt(x² + y²)`` over the points that project inside it; a frame is
-positive when any box is under 1 m.
+positive when any box is under 1 m. ``box_distance="nearest"`` reads the median of the box's
+nearest layer of points instead, leaving out the background that the whole box also holds.
 
     raw .mat ──left frames──► boxes (files or detector) ─► threshold + NMS ─► corrections
              ──clouds──────► project with the calibration ─► distance per box ─► label
@@ -41,8 +42,10 @@ __all__ = [
     "AnnotationError",
     "annotate_folder",
     "annotate_recording",
+    "BOX_DISTANCE_RULES",
     "box_distances",
     "frame_label",
+    "nearest_layer_median",
 ]
 
 #: A person closer than this (horizontally, metres) makes a frame positive.
@@ -53,17 +56,47 @@ class AnnotationError(RuntimeError):
     """Annotating one recording failed; the message names it."""
 
 
-def box_distances(boxes: np.ndarray, cloud: np.ndarray, calib: Calibration) -> np.ndarray:
-    """Distance of each box: median ``sqrt(x² + y²)`` of the LIDAR points projecting inside it.
+#: How a box's distance is read from the LIDAR points inside it (``box_distances(rule=...)``).
+BOX_DISTANCE_RULES = ("median", "nearest")
+#: ``nearest``: the person is the points within this range behind the box's near surface.
+LAYER_DEPTH_M = 0.3
+#: ``nearest``: the near surface is this quantile of the box's ranges (robust to a few strays).
+FRONT_QUANTILE = 0.05
+
+
+def nearest_layer_median(
+    ranges: np.ndarray, depth_m: float = LAYER_DEPTH_M, front_quantile: float = FRONT_QUANTILE
+) -> float:
+    """Median of the ranges within ``depth_m`` of the near surface (their ``front_quantile``).
+
+    A box around a person also holds the background beside and, seen from a LIDAR mounted
+    behind the camera, behind them; the paper's median over the whole box reads a few
+    centimetres long near 1 m, and the hallway's distance once a person fills the frame.
+    """
+    r = np.asarray(ranges, dtype=np.float64)
+    if r.size == 0:
+        return float("nan")
+    front = np.quantile(r, front_quantile)
+    return float(np.median(r[r <= front + depth_m]))
+
+
+def box_distances(
+    boxes: np.ndarray, cloud: np.ndarray, calib: Calibration, rule: str = "median"
+) -> np.ndarray:
+    """Distance of each box from the horizontal LIDAR distances ``sqrt(x² + y²)`` inside it.
 
     Args:
         boxes: (n, >=4) ``x1 y1 x2 y2 …`` in the calibration's image pixels.
         cloud: (M, >=3) LIDAR points, x y z first.
         calib: Calibration of the image the boxes are in.
+        rule: ``median`` of all the points in the box (the paper's), or ``nearest``: the median
+            of the nearest layer (:func:`nearest_layer_median`), which leaves out background.
 
     Returns:
         (n,) float64 metres; NaN for a box no visible point falls in.
     """
+    if rule not in BOX_DISTANCE_RULES:
+        raise ValueError(f"unknown box distance rule {rule!r}; rules are {BOX_DISTANCE_RULES}")
     boxes = np.asarray(boxes, dtype=np.float64)
     boxes = boxes.reshape(-1, boxes.shape[-1]) if boxes.size else np.zeros((0, 4))
     out = np.full(len(boxes), np.nan)
@@ -75,7 +108,8 @@ def box_distances(boxes: np.ndarray, cloud: np.ndarray, calib: Calibration) -> n
     for k, (x1, y1, x2, y2) in enumerate(boxes[:, :4]):
         inside = (uv[:, 0] >= x1) & (uv[:, 0] <= x2) & (uv[:, 1] >= y1) & (uv[:, 1] <= y2)
         if inside.any():
-            out[k] = np.median(horizontal[inside])
+            ranges = horizontal[inside]
+            out[k] = np.median(ranges) if rule == "median" else nearest_layer_median(ranges)
     return out
 
 
@@ -119,6 +153,7 @@ def annotate_recording(
     nms_iou: float | None = 0.3,
     corrections: Corrections | None = None,
     threshold_m: float = NEAR_COLLISION_M,
+    box_distance: str = "median",
     progress: bool = True,
 ) -> Path:
     """Turn one raw ``.mat`` recording into a ttczoo recording folder.
@@ -135,6 +170,8 @@ def annotate_recording(
         nms_iou: NMS IoU (None skips NMS).
         corrections: Hand corrections, applied after thresholding.
         threshold_m: Near-collision distance.
+        box_distance: How a box's distance is read from its LIDAR points: ``median`` (the
+            paper's) or ``nearest`` (see :func:`box_distances`).
         progress: Show a progress bar per pass.
 
     Returns:
@@ -143,6 +180,8 @@ def annotate_recording(
     src, out = Path(src), Path(out)
     if (boxes is None) == (detector is None):
         raise ValueError("give exactly one of boxes (per-frame arrays) or detector")
+    if box_distance not in BOX_DISTANCE_RULES:
+        raise ValueError(f"box_distance must be one of {BOX_DISTANCE_RULES}, got {box_distance!r}")
     corrections = corrections if corrections is not None else Corrections()
     with RawRecording(src) as raw:
         num = raw.num_frames
@@ -165,6 +204,7 @@ def annotate_recording(
                 "nms_iou": nms_iou,
                 "corrections": corrections.source if corrections.frames else None,
                 "threshold_m": threshold_m,
+                "box_distance": box_distance,
             }
         }
         with RecordingWriter(
@@ -193,7 +233,7 @@ def annotate_recording(
                 writer.write_frame("left", i, _resize(img, size))
             del first
             distances = [
-                box_distances(kept[i], raw.cloud(i), frame_calib)
+                box_distances(kept[i], raw.cloud(i), frame_calib, box_distance)
                 for i in tqdm(
                     range(num), desc=f"{src.stem} clouds", disable=not progress, leave=False
                 )
@@ -271,7 +311,7 @@ def annotate_folder(
             than one recording.
         progress: Progress bars.
         **kwargs: More :func:`annotate_recording` options (image_size, fps, score_threshold,
-            nms_iou, threshold_m).
+            nms_iou, threshold_m, box_distance).
 
     Returns:
         The recording folders, in name order.

@@ -13,7 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ttczoo.annotate.annotate import NEAR_COLLISION_M, annotate_folder
+from ttczoo.annotate.annotate import BOX_DISTANCE_RULES, NEAR_COLLISION_M, annotate_folder
 from ttczoo.annotate.boxes import Corrections
 from ttczoo.annotate.calibration import PRESETS, load_calibration
 from ttczoo.annotate.detectors import DETECTORS, make_detector
@@ -76,6 +76,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--threshold", type=float, default=NEAR_COLLISION_M, help="near-collision distance, m"
     )
+    parser.add_argument(
+        "--box-distance",
+        choices=BOX_DISTANCE_RULES,
+        default="median",
+        help="a box's distance: the median of all its LIDAR points (the paper's rule, default) "
+        "or of its nearest layer of points (leaves out the background in the box)",
+    )
     parser.add_argument("--corrections", metavar="FILE", help="YAML/JSON hand corrections")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     return parser
@@ -119,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
             score_threshold=args.score_threshold,
             nms_iou=args.nms,
             threshold_m=args.threshold,
+            box_distance=args.box_distance,
             progress=not args.no_progress,
         )
     except (OSError, ValueError, RuntimeError) as e:

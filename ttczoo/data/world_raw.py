@@ -42,6 +42,7 @@ __all__ = [
     "box_file_name",
     "write_box_files",
     "compare_annotation",
+    "DISAGREEMENT_CAUSES",
     "explain_disagreement",
     "load_truth",
     "sensor_truth",
@@ -291,6 +292,12 @@ def compare_annotation(
     return result
 
 
+#: ``explain_disagreement``'s causes, in the order it tests them.
+DISAGREEMENT_CAUSES = ("threshold", "hidden", "unboxed", "missed", "fills box", "other")
+#: A person nearer than this fills most of their box: the box's points are mostly background.
+FILLS_BOX_M = 0.5
+
+
 def explain_disagreement(
     sim: WorldRecording,
     frame: int,
@@ -298,16 +305,21 @@ def explain_disagreement(
     truth: dict[str, np.ndarray] | None = None,
     margin_m: float = 0.15,
 ) -> str:
-    """Why the annotation of ``frame`` differs from the true label.
+    """Why the annotation of ``frame`` differs from the true label (one of ``DISAGREEMENT_CAUSES``).
 
     Args:
         truth: ``sensor_truth`` of ``sim`` (default the world's own, camera-referenced labels).
 
     Returns:
         ``threshold``: true and LIDAR distances both within ``margin_m`` of 1 m (range noise,
-        sampling); ``hidden``: a person in view under 1 m has no visible pixels (occluded), so
-        no box; ``hidden occluder``: the LIDAR hits such a person through another person's
-        box; else ``other``.
+        background in the box, sampling); ``hidden``: a person in view under 1 m has no visible
+        pixels (occluded), so no box; ``unboxed``: the truth is negative but a person under 1 m
+        outside the world's field-of-view test (their axis outside the image while their body
+        still covers part of it), who has no box, is hit by the LIDAR through another box;
+        ``missed``: the truth is positive and no box has a distance (no box was given or
+        detected, or no LIDAR point fell in it); ``fills box``: the truth is positive, the
+        person is under ``FILLS_BOX_M`` and fills their box, so most of its LIDAR points are the
+        background and the box reads over 1 m; else ``other``.
     """
     if truth is None:
         truth = {k: getattr(sim, k) for k in ("near_collision", "min_distance_m", "distances")}
@@ -315,11 +327,15 @@ def explain_disagreement(
     near = np.abs(np.array([true_m, annotated_m]) - NEAR_COLLISION_M) < margin_m
     if near.all():
         return "threshold"
-    hidden = (np.nan_to_num(truth["distances"][frame], nan=np.inf) < NEAR_COLLISION_M) & (
-        sim.visibility[frame] == 0
-    )
-    if truth["near_collision"][frame] and (hidden & sim.in_view[frame]).any():
+    close = np.nan_to_num(truth["distances"][frame], nan=np.inf) < NEAR_COLLISION_M
+    hidden = close & (sim.visibility[frame] == 0)
+    positive = bool(truth["near_collision"][frame])
+    if positive and (hidden & sim.in_view[frame]).any():
         return "hidden"
-    if not truth["near_collision"][frame] and hidden.any():
-        return "hidden occluder"
+    if not positive and close.any():  # so everyone under 1 m is outside the view test
+        return "unboxed"
+    if positive and not np.isfinite(annotated_m):
+        return "missed"
+    if positive and true_m < FILLS_BOX_M and annotated_m >= NEAR_COLLISION_M:
+        return "fills box"
     return "other"
