@@ -138,6 +138,21 @@ def test_print_config_shows_the_links(in_tmp, capsys):
     assert "backbone: resnet8" in out and "num_frames" in out
 
 
+def test_dotted_part_arguments_keep_their_types(in_tmp, capsys):
+    """``--model.head_args.hidden_features 16`` is the number 16, not the string "16"."""
+    import yaml
+
+    args = ["fit", "--config", str(_repo_config("quickstart.yaml")), "--print_config"]
+    args += ["--model.head_args.hidden_features", "16", "--model.head_args.dropout", "0.25"]
+    args += ["--model.backbone_args.pretrained", "zoo:dronet"]
+    with pytest.raises(SystemExit):
+        main(args)
+    model = yaml.safe_load(capsys.readouterr().out)["model"]
+    assert model["head_args"]["hidden_features"] == 16
+    assert model["head_args"]["dropout"] == 0.25
+    assert model["backbone_args"]["pretrained"] == "zoo:dronet"
+
+
 def _repo_config(name):
     from pathlib import Path
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import lightning as L
 import torch
@@ -54,11 +55,11 @@ class TTCModule(L.LightningModule):
     def __init__(
         self,
         backbone: str = "resnet8",
-        backbone_args: dict | None = None,
+        backbone_args: dict[str, Any] | None = None,
         fuser: str = "concat",
-        fuser_args: dict | None = None,
+        fuser_args: dict[str, Any] | None = None,
         head: str = "regression",
-        head_args: dict | None = None,
+        head_args: dict[str, Any] | None = None,
         num_frames: int = 6,
         image_size: int | None = None,
         target_mean: float = 0.0,
