@@ -230,6 +230,33 @@ def test_a_broken_manifest_is_skipped_by_name_not_fatal(tmp_path, monkeypatch, c
         ttczoo.zoo.info("y.broken")
 
 
+def test_an_installed_wheel_finds_its_shipped_zoo(tmp_path, monkeypatch) -> None:
+    from ttczoo.zoo import core
+
+    prefix_zoo = tmp_path / "prefix" / core.INSTALLED_ZOO
+    write_tiny_entry(prefix_zoo, "x.tiny", seed=1)
+    monkeypatch.delenv("TTCZOO_ZOO_DIR", raising=False)
+    monkeypatch.setattr(core, "SOURCE_ZOO", tmp_path / "site-packages" / "zoo")  # no checkout
+    monkeypatch.setattr(core, "_installed_zoos", lambda: [tmp_path / "none", prefix_zoo])
+    assert core.zoo_dirs() == [prefix_zoo] and ttczoo.zoo.list() == ["x.tiny"]
+    monkeypatch.setattr(core, "_installed_zoos", lambda: [tmp_path / "none"])
+    assert core.zoo_dirs() == [core.SOURCE_ZOO]  # nothing anywhere: messages name the source
+
+
+def test_the_wheel_carries_every_shipped_zoo_file() -> None:
+    tomllib = pytest.importorskip("tomllib")
+    root = Path(__file__).resolve().parents[2]
+    data_files = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "data-files"
+    ]
+    from ttczoo.zoo.core import INSTALLED_ZOO
+
+    patterns = data_files[INSTALLED_ZOO.as_posix()]
+    shipped = {p.relative_to(root).as_posix() for p in (root / "zoo").iterdir() if p.is_file()}
+    covered = {f for f in shipped if any(Path(f).match(pattern) for pattern in patterns)}
+    assert covered == shipped and not any((root / "zoo").glob("*/")), "zoo/ has sub-folders"
+
+
 def test_list_into_a_closed_pipe_is_quiet(tmp_path) -> None:
     import subprocess
     import sys

@@ -14,6 +14,7 @@ import builtins
 import difflib
 import json
 import os
+import sysconfig
 import warnings
 from pathlib import Path
 
@@ -49,12 +50,31 @@ IMPORTED = "imported.json"
 _SAFETENSORS_SUFFIX = ".safetensors"
 
 
+#: The shipped zoo in a source checkout (``zoo/`` beside the package).
+SOURCE_ZOO = Path(__file__).resolve().parents[2] / "zoo"
+#: Where a wheel puts it, under an installation prefix (pyproject's ``data-files``).
+INSTALLED_ZOO = Path("share", "ttczoo", "zoo")
+
+
+def _installed_zoos() -> builtins.list[Path]:
+    """Candidate ``<prefix>/share/ttczoo/zoo`` folders of an installed ttczoo."""
+    prefixes = [sysconfig.get_path("data"), sysconfig.get_path("data", f"{os.name}_user")]
+    here = Path(__file__).resolve().parents
+    # <prefix>/lib/pythonX.Y/site-packages/ttczoo/zoo/core.py, or <prefix>/Lib/site-packages/...
+    prefixes += [str(here[5]) if len(here) > 5 else None, str(here[4]) if len(here) > 4 else None]
+    return [Path(p) / INSTALLED_ZOO for p in prefixes if p]
+
+
 def zoo_dirs() -> builtins.list[Path]:
-    """Folders holding manifests: ``$TTCZOO_ZOO_DIR`` (``os.pathsep``-separated), else ``zoo/``."""
+    """Folders holding manifests: ``$TTCZOO_ZOO_DIR`` (``os.pathsep``-separated), else the
+    shipped zoo (``zoo/`` of a source checkout, or ``<prefix>/share/ttczoo/zoo`` of a wheel)."""
     env = os.environ.get("TTCZOO_ZOO_DIR")
     if env:
         return [Path(p) for p in env.split(os.pathsep) if p]
-    return [Path(__file__).resolve().parents[2] / "zoo"]
+    if SOURCE_ZOO.is_dir():
+        return [SOURCE_ZOO]
+    found = next((p for p in _installed_zoos() if p.is_dir()), None)
+    return [found or SOURCE_ZOO]  # none: the source path, for the messages
 
 
 def manifests(
