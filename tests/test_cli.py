@@ -178,3 +178,26 @@ def test_data_summary_applies_dotted_overrides_on_the_config(tiny_recordings, ca
     out = capsys.readouterr().out
     assert "targets per horizon bucket" in out
     assert "6 recordings, 480 frames" in out
+
+
+@pytest.mark.parametrize("command", ["annotate", "convert"])
+def test_tools_start_without_the_training_stack(command):
+    """``python -m ttczoo annotate`` must not pay for importing Lightning (seconds, ~800 MiB)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from ttczoo.commands import main\n"
+        "try:\n"
+        f"    main([{command!r}, '--help'])\n"
+        "except SystemExit:\n"
+        "    pass\n"
+        "print(sorted(m for m in ('lightning', 'torch') if m in sys.modules))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    loaded = done.stdout.strip().splitlines()[-1]
+    assert "lightning" not in loaded, loaded
+    if command == "annotate":
+        assert loaded == "[]", loaded  # not even torch

@@ -3,47 +3,23 @@
 The training subcommands are a LightningCLI over (TTCModule, ClipDataModule) in omegaconf mode;
 values that come from the data (frames per window, image size, horizon, target mean) are linked
 into the model, never typed twice. ``python -m ttczoo data`` summarises a data configuration;
-``python -m ttczoo convert`` turns weights published by others into ttczoo checkpoints.
+``python -m ttczoo convert`` turns weights published by others into ttczoo checkpoints. The
+command dispatch lives in :mod:`ttczoo.commands`, so the tools start without Lightning.
 """
 
 from __future__ import annotations
 
-import importlib
 import inspect
-import sys
 
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from ttczoo.callbacks import PredictionCSVWriter
+from ttczoo.commands import TOOL_COMMANDS, TRAINING_COMMANDS, USAGE, main
 from ttczoo.data.datamodule import ClipDataModule
 from ttczoo.module import TTCModule
 
-__all__ = ["TTCCLI", "main"]
-
-TRAINING_COMMANDS = ("fit", "validate", "test", "predict")
-# Non-training subcommands: name -> module with main(argv).
-TOOL_COMMANDS = {
-    "data": "ttczoo.data.summary",
-    "convert": "ttczoo.convert.cli",
-    "annotate": "ttczoo.annotate.cli",
-    "zoo": "ttczoo.zoo.cli",
-}
-
-USAGE = """usage: python -m ttczoo COMMAND [options]   (COMMAND --help for its options)
-
-training (LightningCLI, --config configs/X.yaml):
-  fit        train a model, checkpoint the best on val/mae (--test_after_fit true to test it)
-  validate   score a checkpoint on the validation split
-  test       score a checkpoint on the test split; prints MAE by horizon bucket
-  predict    write predictions.csv for every window of a split
-  (--model.zoo NAME starts from a zoo entry: fine-tune it with fit, or evaluate it, e.g.
-   python -m ttczoo test --model.zoo resnet8_concat6.synth --data.benchmark ttc-synth)
-tools:
-  data       splits, windows and the target histogram of a config's data
-  annotate   raw .mat recordings + person boxes (or a detector) + LIDAR -> ttczoo recordings
-  convert    turn published weights (the paper's VGG, DroNet) into ttczoo checkpoints
-  zoo        published checkpoints by name: list, show, get, verify, add, import, table"""
+__all__ = ["TOOL_COMMANDS", "TRAINING_COMMANDS", "TTCCLI", "USAGE", "main", "run_training"]
 
 TRAINER_DEFAULTS = {
     "default_root_dir": "runs",
@@ -184,19 +160,6 @@ def run_training(args: list[str] | None = None, **kwargs) -> TTCCLI:
         args=args,
         **kwargs,
     )
-
-
-def main(argv: list[str] | None = None) -> None:
-    from_command_line = argv is None
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help"):
-        print(USAGE)
-        return
-    if argv and argv[0] in TOOL_COMMANDS:
-        module = importlib.import_module(TOOL_COMMANDS[argv[0]])
-        module.main(argv[1:])
-        return
-    run_training(None if from_command_line else argv)
 
 
 if __name__ == "__main__":
