@@ -161,3 +161,68 @@ def test_corrections_per_recording(tmp_path):
 def test_bad_corrections(tmp_path, data, message):
     with pytest.raises(BoxFileError, match=message):
         _corrections(tmp_path, data)
+
+
+def test_zero_padded_frame_numbers_in_a_yaml_corrections_file_are_decimal(tmp_path):
+    path = tmp_path / "fix.yaml"
+    # YAML 1.1 reads 000012 as the octal number 10; these are box-file frame numbers.
+    path.write_text(
+        "frames:\n  000012: {label: 1}\n  000019: {remove: all}\n  000100: {label: 0}\n"
+    )
+    assert sorted(Corrections.from_file(path).frames) == [12, 19, 100]
+    named = tmp_path / "named.yaml"
+    named.write_text("recordings:\n  0001:\n    frames:\n      010: {label: 1}\n")
+    fix = Corrections.from_file(named)
+    assert list(fix.recordings) == ["0001"] and list(fix.recordings["0001"].frames) == [10]
+
+
+def test_json_corrections_indented_with_tabs(tmp_path):
+    path = tmp_path / "fix.json"
+    path.write_text('{\n\t"frames": {\n\t\t"3": {"label": 1}\n\t}\n}\n')
+    assert list(Corrections.from_file(path).frames) == [3]
+    path.write_text('{"frames": {3: 1}')
+    with pytest.raises(BoxFileError, match="fix.json: not valid JSON"):
+        Corrections.from_file(path)
+
+
+def test_box_numbering_from_0_or_1_is_never_guessed_when_ambiguous(tmp_path):
+    def folder(name, numbers):
+        d = tmp_path / name
+        d.mkdir()
+        for i in numbers:
+            (d / f"{i:06d}.txt").write_text(f"{i} {i} {i + 10} {i + 10} 0.9\n")
+        return d
+
+    def first_x1(boxes):
+        return [float(b[0, 0]) if len(b) else None for b in boxes]
+
+    # Files 1..4 for 5 frames: frame 0's file lost (from 0) or frame 4's (from 1)?
+    ambiguous = folder("ambiguous", range(1, 5))
+    for allow in (False, True):
+        with pytest.raises(BoxFileError, match="cannot tell whether .* from 0 or from 1"):
+            read_box_dir(ambiguous, 5, allow_missing=allow)
+    assert first_x1(read_box_dir(ambiguous, 5, first_index=0, allow_missing=True)) == [
+        None,
+        1.0,
+        2.0,
+        3.0,
+        4.0,
+    ]
+    assert first_x1(read_box_dir(ambiguous, 5, first_index=1, allow_missing=True)) == [
+        1.0,
+        2.0,
+        3.0,
+        4.0,
+        None,
+    ]
+    # A file numbered F (5 frames) only fits numbering from 1; a file numbered 0, from 0.
+    assert first_x1(read_box_dir(folder("matlab", [1, 2, 5]), 5, allow_missing=True)) == [
+        1.0,
+        2.0,
+        None,
+        None,
+        5.0,
+    ]
+    assert first_x1(read_box_dir(folder("zero", [0, 3]), 5, allow_missing=True))[3] == 3.0
+    with pytest.raises(BoxFileError, match=r"numbering from 1, inferred; give first_index"):
+        read_box_dir(folder("gap", [1, 2, 5]), 5)

@@ -143,3 +143,20 @@ def test_bad_file_structure(tmp_path):
     path.write_text("- 1\n- 2\n")
     with pytest.raises(CalibrationError, match="expected a mapping"):
         Calibration.from_file(path)
+
+
+def test_json_calibration_indented_with_tabs(tmp_path):
+    data = PRESETS["rig2"].to_dict()
+    path = tmp_path / "calib.json"
+    path.write_text(json.dumps(data, indent="\t"))
+    calib = Calibration.from_file(path)
+    np.testing.assert_allclose(calib.extrinsic, PRESETS["rig2"].extrinsic)
+
+
+def test_a_misspelt_key_is_refused_not_defaulted(tmp_path):
+    data = PRESETS["rig2"].to_dict()
+    data["extrinsic_fom"] = data.pop("extrinsic_form")  # would silently mean "direct"
+    path = tmp_path / "typo.yaml"
+    path.write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match=r"'extrinsic_fom' \(did you mean 'extrinsic_form'"):
+        Calibration.from_file(path)

@@ -186,6 +186,13 @@ def test_validation_is_carved_from_train_by_window(tmp_path):
     assert data.dataset("val").transform is None
 
 
+@pytest.mark.parametrize("val_fraction", [-0.2, 1.0])
+def test_a_held_out_share_outside_0_1_is_refused(tmp_path, val_fraction):
+    path = write_h5(tmp_path / "train.h5", num_windows=10)
+    with pytest.raises(ValueError, match=r"val_fraction .* must be in \[0, 1\)"):
+        ClipDataModule(h5_files={"train": str(path)}, num_frames=2, val_fraction=val_fraction)
+
+
 def test_train_val_test_files(tmp_path):
     files = {
         s: str(write_h5(tmp_path / f"{s}.h5", num_windows=n))

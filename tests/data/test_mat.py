@@ -171,3 +171,35 @@ def test_writer_rejects_mismatched_lengths(tmp_path):
     with pytest.raises(ValueError, match="differ in length"):
         write_raw_mat(tmp_path / "x.mat", left, right[:1], clouds)
     assert not list(tmp_path.iterdir())
+
+
+def test_v73_extra_struct_variables_are_ignored(tmp_path):
+    path = tmp_path / "rec.mat"
+    img = np.zeros((4, 5, 3), np.uint8)
+    write_raw_mat(path, [img, img], None, [np.ones((2, 3)), np.ones((1, 3))], version="7.3")
+    with h5py.File(path, "a") as f:  # MATLAB writes a struct as a group
+        group = f.create_group("meta")
+        group.attrs["MATLAB_class"] = np.bytes_("struct")
+        group.create_dataset("fps", data=np.array([[10.0]]))
+    with RawRecording(path) as raw:
+        assert raw.num_frames == 2 and raw.left(1).shape == (4, 5, 3)
+
+
+def test_an_empty_cell_reads_the_same_in_v5_and_v73(tmp_path):
+    img = np.zeros((4, 5, 3), np.uint8)
+    v73, v5 = tmp_path / "r73.mat", tmp_path / "r5.mat"
+    write_raw_mat(v73, [img, img], None, [np.ones((2, 3))] * 2, version="7.3")
+    with h5py.File(v73, "a") as f:  # MATLAB's empty {}: its dims as data, MATLAB_empty set
+        ds = f.create_dataset("right_imgs", data=np.zeros(2, np.uint64))
+        ds.attrs["MATLAB_class"] = np.bytes_("cell")
+        ds.attrs["MATLAB_empty"] = np.uint8(1)
+    write_raw_mat(v5, [img, img], None, [np.ones((2, 3))] * 2, version="5")
+    content = scipy.io.loadmat(v5)
+    content["right_imgs"] = np.empty((0, 0), object)
+    scipy.io.savemat(v5, {k: v for k, v in content.items() if not k.startswith("__")})
+    messages = []
+    for path in (v73, v5):
+        with pytest.raises(RawDataError, match="right_imgs has 0") as err:
+            RawRecording(path)
+        messages.append(str(err.value).split(": ", 1)[1])
+    assert messages[0] == messages[1]

@@ -91,3 +91,21 @@ def test_frames_out_of_range_raise(tmp_path):
         rec.frames("left", [2, 4])
     with pytest.raises(KeyError, match="no camera"):
         rec.frames("middle", [0])
+
+
+def test_writer_refuses_a_folder_without_a_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for path in (tmp_path / "cache" / "..", "..", "."):  # finishing would replace a parent
+        with pytest.raises(ValueError, match="needs a name"):
+            RecordingWriter(path, num_frames=1, height=2, width=2)
+
+
+def test_labels_edited_in_a_spreadsheet_keep_reading(tmp_path):
+    folder = tmp_path / "r"
+    with RecordingWriter(folder, num_frames=3, height=2, width=2) as w:
+        for i in range(3):
+            w.write_frame("left", i, np.zeros((2, 2, 3), np.uint8))
+        w.set_labels(np.array([0, 1, 1], np.uint8))
+    labels = folder / "labels.csv"
+    labels.write_bytes(labels.read_text().encode("utf-8-sig"))  # Excel's "CSV UTF-8"
+    assert Recording(folder).labels.tolist() == [0, 1, 1]

@@ -194,3 +194,29 @@ def test_a_malformed_label_csv_names_the_line(tmp_path):
     path.write_text("frame,collision\n0,0\n")
     with pytest.raises(ValueError, match="needs columns 'frame,near_collision'"):
         read_label_csv(path)
+
+
+@pytest.mark.parametrize("given", [".", ".."])
+def test_a_relative_folder_keeps_its_name_and_never_replaces_the_cache(
+    tmp_path, monkeypatch, given
+):
+    seq = tmp_path / "seq"
+    (seq / "sub").mkdir(parents=True)
+    for i in range(3):
+        cv2.imwrite(str(seq / f"{i}.png"), np.full((16, 16, 3), 50 * i, np.uint8))
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    (cache / "keep.txt").write_text("another recording's data")
+    monkeypatch.chdir(seq if given == "." else seq / "sub")
+    (source,) = find_video_sources(given)
+    assert source.name == "seq" and source.path == seq
+    out = ingest_video(source, fps=10, store_size=8, root=cache)
+    assert Recording(out).name == "seq" and out.parent.parent == cache
+    assert (cache / "keep.txt").read_text() == "another recording's data"
+
+
+def test_label_csv_with_a_byte_order_mark(tmp_path):
+    path = tmp_path / "labels.csv"
+    path.write_bytes("frame,near_collision\r\n0,0\r\n1,1\r\n".encode("utf-8-sig"))
+    labels, dists = read_label_csv(path)
+    assert labels.tolist() == [0, 1] and dists is None

@@ -286,6 +286,7 @@ def annotate_folder(
     calib: Calibration,
     boxes_dir: str | Path | None = None,
     box_pattern: str = "*.txt",
+    box_first_index: int | None = None,
     detector: PersonDetector | None = None,
     corrections: Corrections | None = None,
     progress: bool = True,
@@ -306,6 +307,8 @@ def annotate_folder(
         calib: Calibration (all recordings).
         boxes_dir: Folder of per-recording box folders (exactly one of this and ``detector``).
         box_pattern: Glob of the box files.
+        box_first_index: Number of the first frame's box file (None: inferred, see
+            :func:`read_box_dir`).
         detector: Person detector.
         corrections: Hand corrections; a file with a ``recordings`` section is needed for more
             than one recording.
@@ -356,7 +359,7 @@ def annotate_folder(
                 folder = Path(boxes_dir) / mat.stem
                 if not folder.is_dir() and len(mats) == 1:
                     folder = Path(boxes_dir)
-                boxes = read_box_dir(folder, num, pattern=box_pattern)
+                boxes = read_box_dir(folder, num, pattern=box_pattern, first_index=box_first_index)
             annotate_recording(
                 mat,
                 target,

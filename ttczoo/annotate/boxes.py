@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ttczoo.annotate.mapping_file import read_mapping_file
+
 __all__ = [
     "BoxFileError",
     "Corrections",
@@ -94,7 +96,8 @@ def read_box_dir(
 
     A file's frame number is the last integer in its name (``000123.txt``, ``left_12.txt``),
     sorted numerically. Numbering starts at ``first_index``; by default at 0 when a file is
-    numbered 0, else at 1 (MATLAB's habit).
+    numbered 0, at 1 (MATLAB's habit) when the numbers reach ``num_frames``, and otherwise the
+    folder is ambiguous (a file missing at either end) and refused.
 
     Args:
         folder: The recording's box folder.
@@ -122,25 +125,42 @@ def read_box_dir(
         numbered[index] = path
     if not numbered and not allow_missing:
         raise BoxFileError(f"{folder}: no box files matching {pattern!r}")
-    if first_index is None:
-        first_index = 0 if 0 in numbered else 1
+    inferred = first_index is None
+    if inferred:
+        first_index = _first_index(numbered, num_frames, folder)
+    how = "inferred; give first_index to choose" if inferred else "given"
     outside = sorted(i for i in numbered if not first_index <= i < first_index + num_frames)
     if outside:
         raise BoxFileError(
             f"{folder}: {numbered[outside[0]].name} is frame {outside[0] - first_index} "
-            f"(numbering from {first_index}) but the recording has {num_frames} frames"
+            f"(numbering from {first_index}, {how}) but the recording has {num_frames} frames"
         )
     missing = [i for i in range(num_frames) if i + first_index not in numbered]
     if missing and not allow_missing:
         raise BoxFileError(
             f"{folder}: no box file for {len(missing)} frame(s), first frame {missing[0]} "
-            f"(file number {missing[0] + first_index}); pass allow_missing to treat them as empty"
+            f"(file number {missing[0] + first_index}, numbering from {first_index}, {how}); "
+            "pass allow_missing to treat them as empty"
         )
     empty = np.zeros((0, 5))
     return [
         read_box_file(numbered[i + first_index]) if i + first_index in numbered else empty
         for i in range(num_frames)
     ]
+
+
+def _first_index(numbered: dict[int, Path], num_frames: int, folder: Path) -> int:
+    """0 when a file is numbered 0; 1 when the numbers reach ``num_frames``; else ambiguous."""
+    if not numbered or 0 in numbered:
+        return 0
+    if max(numbered) >= num_frames:
+        return 1  # numbered from 0 it would overrun the recording
+    # Files 1..k with k < num_frames: frame 0's file missing (from 0) or the last ones (from 1).
+    raise BoxFileError(
+        f"{folder}: cannot tell whether the box files are numbered from 0 or from 1 (no file "
+        f"numbered 0, the highest is {max(numbered)}, the recording has {num_frames} frames); "
+        "give first_index (annotate --box-first-index 0 or 1)"
+    )
 
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -230,16 +250,14 @@ class Corrections:
 
     @classmethod
     def from_file(cls, path: str | Path) -> Corrections:
-        """Read a YAML or JSON corrections file."""
-        import yaml
-
+        """Read a YAML or JSON corrections file (zero-padded frame numbers are decimal)."""
         path = Path(path)
         if not path.is_file():
             raise BoxFileError(f"corrections file not found: {path}")
         try:
-            data = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as e:
-            raise BoxFileError(f"{path}: not valid YAML/JSON: {e}") from None
+            data = read_mapping_file(path) or {}
+        except ValueError as e:
+            raise BoxFileError(str(e)) from None
         if not isinstance(data, dict) or not set(data) <= {"frames", "recordings"}:
             raise BoxFileError(f"{path}: expected top-level key 'frames' or 'recordings'")
         if "recordings" in data:

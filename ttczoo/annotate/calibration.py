@@ -19,11 +19,14 @@ K to the real frame size when they differ.
 
 from __future__ import annotations
 
+import difflib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ttczoo.annotate.mapping_file import read_mapping_file
 
 __all__ = [
     "EXTRINSIC_FORMS",
@@ -37,6 +40,8 @@ __all__ = [
 
 #: How a file gives the extrinsic.
 EXTRINSIC_FORMS = ("direct", "R|t-inverse")
+#: The keys of a calibration file (``name`` is informational, written by ``save``).
+_FILE_KEYS = ("K", "extrinsic", "extrinsic_form", "image_size", "name")
 _ORTHONORMAL_TOL = 1e-3
 
 
@@ -82,21 +87,30 @@ class Calibration:
     @classmethod
     def from_file(cls, path: str | Path) -> Calibration:
         """Read a YAML or JSON calibration file (format in the module docstring)."""
-        import yaml
-
         path = Path(path)
         if not path.is_file():
             raise CalibrationError(f"calibration file not found: {path}")
         try:
-            data = yaml.safe_load(path.read_text())
-        except (yaml.YAMLError, UnicodeDecodeError) as e:
-            raise CalibrationError(f"{path}: not valid YAML/JSON: {e}") from None
+            data = read_mapping_file(path)
+        except ValueError as e:
+            raise CalibrationError(str(e)) from None
         if not isinstance(data, dict):
             raise CalibrationError(f"{path}: expected a mapping with keys K, extrinsic, ...")
         missing = [k for k in ("K", "extrinsic", "image_size") if k not in data]
         if missing:
             raise CalibrationError(
                 f"{path}: missing key(s) {', '.join(missing)}; found {', '.join(map(str, data))}"
+            )
+        # A misspelt optional key (extrinsic_fom) would silently mean its default.
+        unknown = [str(k) for k in data if k not in _FILE_KEYS]
+        if unknown:
+            hints = [
+                f"{k!r} (did you mean {close[0]!r}?)" if close else repr(k)
+                for k in unknown
+                for close in [difflib.get_close_matches(k, _FILE_KEYS, n=1)]
+            ]
+            raise CalibrationError(
+                f"{path}: unknown key(s) {', '.join(hints)}; keys are {', '.join(_FILE_KEYS)}"
             )
         form = data.get("extrinsic_form", "direct")
         return cls.from_extrinsic(

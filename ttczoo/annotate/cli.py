@@ -64,6 +64,12 @@ def build_parser() -> argparse.ArgumentParser:
         "least 256 px tall; default 1",
     )
     parser.add_argument("--box-pattern", default="*.txt", help="glob of the box files")
+    parser.add_argument(
+        "--box-first-index",
+        type=int,
+        choices=(0, 1),
+        help="number of the first frame's box file (default: inferred; refused when ambiguous)",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="ttczoo recordings folder")
     parser.add_argument(
         "--image-size", type=int, default=224, help="square frame size stored; 0 keeps native"
@@ -119,6 +125,7 @@ def main(argv: list[str] | None = None) -> None:
             calib=calib,
             boxes_dir=args.boxes,
             box_pattern=args.box_pattern,
+            box_first_index=args.box_first_index,
             detector=detector,
             corrections=corrections,
             image_size=args.image_size or None,

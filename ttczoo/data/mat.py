@@ -69,7 +69,7 @@ class RawRecording:
     def _open(self) -> None:
         if self.version == "7.3":
             self._h5 = h5py.File(self.path, "r")
-            shapes = {k: self._h5[k].shape for k in self._h5 if k not in _H5_SKIP}
+            shapes = {k: _h5_shape(self._h5[k]) for k in self._h5 if k not in _H5_SKIP}
             classes = {k: _h5_class(self._h5[k]) for k in shapes}
         else:
             try:
@@ -177,6 +177,16 @@ class RawRecording:
                 "columns (x y z in the LIDAR frame)"
             )
         return pts.astype(np.float64, copy=False)
+
+
+def _h5_shape(obj) -> tuple:
+    """MATLAB's dims of a v7.3 variable: () for a struct (an HDF5 group); an empty array is
+    stored as its dims (``MATLAB_empty``), e.g. ``{}`` as [0, 0]."""
+    if not isinstance(obj, h5py.Dataset):
+        return ()
+    if obj.attrs.get("MATLAB_empty", 0):
+        return tuple(int(d) for d in np.asarray(obj[()]).reshape(-1))
+    return obj.shape
 
 
 def _h5_class(obj) -> str:

@@ -103,6 +103,9 @@ class RecordingWriter:
         if not cameras or len(set(cameras)) != len(cameras):
             raise ValueError(f"cameras must be distinct names, got {list(cameras)}")
         self.path = Path(path)
+        if self.path.name in ("", ".", ".."):
+            # Finishing replaces the folder: never let that be a parent (or the cache itself).
+            raise ValueError(f"a recording folder needs a name, got {str(path)!r}")
         self.num_frames, self.height, self.width = int(num_frames), int(height), int(width)
         self.cameras = tuple(cameras)
         self.fps, self.source, self.extra = float(fps), source, dict(extra or {})
@@ -219,7 +222,7 @@ def _write_labels(path: Path, labels: np.ndarray, min_distance: np.ndarray | Non
 def _read_labels(path: Path, name: str) -> tuple[np.ndarray, np.ndarray | None]:
     if not path.is_file():
         raise RecordingError(f"recording {name}: label file {path.name} is missing")
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:  # a BOM if edited in a spreadsheet
         reader = csv.DictReader(f)
         if reader.fieldnames is None or not {"frame", "near_collision"} <= set(reader.fieldnames):
             raise RecordingError(

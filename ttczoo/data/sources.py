@@ -81,6 +81,11 @@ class H5Splits:
             )
         if channel_order not in ("rgb", "bgr"):
             raise ValueError(f"h5_channel_order must be 'rgb' or 'bgr', got {channel_order!r}")
+        if not 0 <= val_fraction < 1:
+            raise ValueError(
+                f"val_fraction (the training windows held out without a val file) must be in "
+                f"[0, 1), got {val_fraction}"
+            )
         self.files = {s: Path(files[s]) for s in SPLITS if s in files}
         self.val_fraction, self.seed = val_fraction, seed
         self.channel_order, self.mean_from_file = channel_order, mean_from_file

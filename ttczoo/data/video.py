@@ -100,7 +100,9 @@ def find_video_sources(path: Path | str) -> list[VideoSource]:
     A folder that holds images itself is one image sequence; otherwise its videos and its
     subfolders that hold images are the sources, sorted by name.
     """
-    path = Path(path)
+    # Resolved: "." or ".." would otherwise name the recording "" or "..", and its folder in the
+    # cache would be the cache itself.
+    path = Path(path).expanduser().resolve()
     if path.is_file():
         if path.suffix.lower() not in VIDEO_SUFFIXES:
             raise ValueError(f"{path}: not a video file (expected one of {VIDEO_SUFFIXES})")
@@ -133,7 +135,7 @@ def find_video_sources(path: Path | str) -> list[VideoSource]:
 def read_label_csv(path: Path | str) -> tuple[np.ndarray, np.ndarray | None]:
     """Labels ``frame,near_collision[,min_distance_m]``, frames 0, 1, 2, … in order."""
     path = Path(path)
-    with open(path, newline="") as f:
+    with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: Excel's "CSV UTF-8" BOM
         reader = csv.DictReader(f)
         fields = reader.fieldnames or []
         if not {"frame", "near_collision"} <= set(fields):
