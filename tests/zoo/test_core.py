@@ -257,6 +257,55 @@ def test_the_wheel_carries_every_shipped_zoo_file() -> None:
     assert covered == shipped and not any((root / "zoo").glob("*/")), "zoo/ has sub-folders"
 
 
+def test_a_broken_first_copy_keeps_its_name_everywhere(tmp_path, monkeypatch) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir(), b.mkdir()
+    write_tiny_entry(b, "x.tiny", seed=2)
+    (a / "x.tiny.yaml").write_text("name: x.tiny\n")  # first folder, broken
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", f"{a}{__import__('os').pathsep}{b}")
+    skipped = []
+    assert ttczoo.zoo.manifests(skipped=skipped) == {} and "a/x.tiny.yaml" in skipped[0]
+    with pytest.raises(ZooError, match="a/x.tiny.yaml"):  # the same file info() reads
+        ttczoo.zoo.info("x.tiny")
+
+
+def test_a_shipped_file_must_sit_beside_its_manifest(zoo, tmp_path) -> None:
+    data, _ = write_tiny_entry(zoo, "x.tiny")
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    shutil.move(zoo / "x.tiny.safetensors", outside / "x.tiny.safetensors")
+    data["file"]["path"] = "../outside/x.tiny.safetensors"
+    write_manifest(data, zoo / "x.tiny.yaml")
+    with pytest.raises(ZooError, match="'file.path' '../outside/x.tiny.safetensors' leaves"):
+        ttczoo.zoo.load("x.tiny")
+
+
+def test_show_and_add_print_a_null_metric_as_a_dash(zoo, capsys) -> None:
+    metrics = {"benchmark": "b@1", "split": "test", "samples": 4, "mae_s": None, "std_s": None}
+    metrics["buckets"] = {"0-1": {"mae_s": None, "samples": 4}}
+    write_tiny_entry(zoo, "x.tiny", metrics=metrics)
+    main(["show", "x.tiny"])
+    assert capsys.readouterr().out.rstrip().splitlines()[-1].split() == ["all", "4", "-"]
+
+
+def test_a_broken_import_record_is_reported_not_said_deleted(zoo, capsys) -> None:
+    shutil.copy2(REPO_ZOO / "vgg16_voc.nearcollision.yaml", zoo)
+    manifest = ttczoo.zoo.info("vgg16_voc.nearcollision")
+    target = cached_file(manifest)
+    target.parent.mkdir(parents=True)
+    target.write_bytes(b"x" * 16)
+    record = target.parent / "imported.json"
+    for content, message in (
+        ('{"sha256": "abc"}', "unreadable"),
+        ('{"sha256": "abc", "size": 16}', r"imported.json is unreadable .*'abc'"),
+    ):
+        record.write_text(content)
+        (row,) = [r for r in ttczoo.zoo.verify() if r[0] == "vgg16_voc.nearcollision"]
+        assert row[2].startswith("BAD: ") and target.exists(), row
+        with pytest.raises(ZooError, match=message):
+            ttczoo.zoo.entry_file("vgg16_voc.nearcollision")
+
+
 def test_list_into_a_closed_pipe_is_quiet(tmp_path) -> None:
     import subprocess
     import sys

@@ -156,6 +156,34 @@ def test_malformed_file_fields(field, value, message) -> None:
     validate(data, SOURCE)
 
 
+@pytest.mark.parametrize(
+    ("where", "value", "message"),
+    [
+        (("name",), "..", "'name' must be letters, digits"),
+        (("name",), "a/b", "'name' must be letters, digits"),
+        (("name",), ".hidden", "'name' must be letters, digits"),
+        (("model", "parameters"), None, "'model.parameters' must be a count, got None"),
+        (("model", "parameters"), "1e6", "'model.parameters' must be a count"),
+        (("metrics", "mae_s"), "0.80", "'metrics.mae_s' must be a number, got '0.80'"),
+        (("metrics", "samples"), 1.5, "'metrics.samples' must be a count"),
+        (("metrics", "buckets"), {"0-1": {"mae_s": "x", "samples": 3}}, "'metrics.buckets.0-1'"),
+    ],
+)
+def test_values_of_the_wrong_type_are_named(where, value, message) -> None:
+    """Values that would crash the listing later are refused when the manifest is read."""
+    data = current()
+    data["metrics"] = {"benchmark": "b@1", "split": "test", "samples": 10, "mae_s": 0.5}
+    section = data
+    for key in where[:-1]:
+        section = section[key]
+    section[where[-1]] = value
+    with pytest.raises(ZooError, match=rf"^manifest {SOURCE}: {message}"):
+        validate(data, SOURCE)
+    data = current()
+    data["metrics"] = {"benchmark": "b@1", "split": "test", "samples": None, "mae_s": None}
+    validate(data, SOURCE)  # unknown samples (format 1), a diverged run's null MAE: fine
+
+
 def test_unknown_field() -> None:
     data = current()
     data["weights"] = "x.pt"
@@ -244,6 +272,29 @@ def test_bad_format_version(version) -> None:
     data["format_version"] = version
     with pytest.raises(ZooError, match="'format_version' must be a positive integer"):
         migrate(data, SOURCE)
+
+
+def test_a_name_with_a_yml_ending_round_trips(tmp_path) -> None:
+    data = current()
+    data["name"] = "resnet8.yml"
+    path = write_manifest(data, tmp_path / "resnet8.yml.yaml")
+    assert read_manifest(path).name == "resnet8.yml"
+
+
+@pytest.mark.parametrize("damage", ["folder", "latin-1", "format1-type", "format1-arch"])
+def test_unreadable_manifests_are_zoo_errors(tmp_path, damage) -> None:
+    path = tmp_path / f"{FORMAT1_NAME}.yaml"
+    text = (FORMAT1_DIR / f"{FORMAT1_NAME}.yaml").read_text()
+    if damage == "folder":
+        path.mkdir()
+    elif damage == "latin-1":
+        path.write_bytes(text.replace("Format-1", "Format-1 caf\xe9").encode("latin-1"))
+    elif damage == "format1-type":
+        path.write_text(text.replace("image_size: 32", "image_size: [32, 32]"))
+    else:
+        path.write_text(text.replace("reduced_channels: 4", "reduced_channels: -4"))
+    with pytest.raises(ZooError, match=rf"manifest {path}"):
+        read_manifest(path)
 
 
 def test_name_must_match_file_name(tmp_path) -> None:

@@ -223,3 +223,39 @@ def test_zoo_add_cli_prints_the_metrics(tiny_recordings, tmp_path, monkeypatch, 
     assert data["format_version"] == 2 and data["licence"] == "CC-BY-4.0"
     with pytest.raises(SystemExit, match="architecture.tag"):
         zoo_main(["add", str(ckpt), "--name", "noseparator", "--description", "x"])
+
+
+@pytest.mark.parametrize("damage", ["other head", "extra key"])
+def test_zoo_add_names_weights_that_do_not_fit(tmp_path, damage):
+    from ttczoo.models import create_model
+
+    arch = {
+        "backbone": "resnet8",
+        "fuser": "concat",
+        "num_frames": 2,
+        "image_size": 32,
+        "backbone_args": {"in_channels": 3},
+        "fuser_args": {"reduced_channels": 4},
+        "head_args": {"hidden_features": 8},
+    }
+    head = "gaussian" if damage == "other head" else "regression"
+    net = create_model(
+        arch["backbone"],
+        arch["fuser"],
+        head,
+        **{k: v for k, v in arch.items() if k not in ("backbone", "fuser")},
+    )
+    state = {f"net.{k}": v for k, v in net.state_dict().items()}
+    if damage == "extra key":
+        state["net.ema_scale"] = torch.ones(1)
+    ckpt = tmp_path / "run.ckpt"
+    hparams = {**arch, "head": "regression", "target_mean": 2.5}
+    data = {"num_frames": 2, "image_size": 32}
+    torch.save(
+        {"hyper_parameters": hparams, "datamodule_hyper_parameters": data, "state_dict": state},
+        ckpt,
+    )
+    args = ["add", str(ckpt), "--name", "tiny.bad", "--description", "x"]
+    with pytest.raises(SystemExit, match="its net.* weights do not fit the architecture"):
+        zoo_main([*args, "--zoo-dir", str(tmp_path / "zoo"), "--no-progress"])
+    assert not (tmp_path / "zoo" / "tiny.bad.safetensors").exists()

@@ -66,7 +66,12 @@ def _show(args: argparse.Namespace) -> None:
         for label, b in metrics["buckets"].items():
             mae = "-" if b["mae_s"] is None else f"{b['mae_s']:.3f}"
             print(f"{label:>10}  {b['samples']:>7}  {mae:>8}")
-        print(f"{'all':>10}  {metrics['samples']:>7}  {metrics['mae_s']:>8.3f}")
+        print(f"{'all':>10}  {metrics['samples']:>7}  {_seconds(metrics['mae_s'], 3):>8}")
+
+
+def _seconds(value: float | None, digits: int = 4) -> str:
+    """A metric in seconds; "-" for the null a diverged run publishes."""
+    return "-" if value is None else f"{value:.{digits}f}"
 
 
 def _get(args: argparse.Namespace) -> None:
@@ -108,7 +113,7 @@ def _add(args: argparse.Namespace) -> None:
     m = manifest.metrics
     print(f"wrote {manifest.source} and {manifest.source.parent / manifest.file['path']}")
     print(
-        f"test MAE {m['mae_s']:.4f} ± {m['std_s']:.4f} s on {m['benchmark']} "
+        f"test MAE {_seconds(m['mae_s'])} ± {_seconds(m.get('std_s'))} s on {m['benchmark']} "
         f"({m['samples']} windows)"
     )
 

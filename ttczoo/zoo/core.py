@@ -14,6 +14,7 @@ import builtins
 import difflib
 import json
 import os
+import re
 import sysconfig
 import warnings
 from pathlib import Path
@@ -87,21 +88,24 @@ def manifests(
     issued as a warning; ``strict`` raises it instead.
     """
     out: dict[str, Manifest] = {}
+    broken: set[str] = set()  # a broken first copy still wins its name, as in info()
     for folder in zoo_dirs():
         if not folder.is_dir():
             continue
         for path in sorted(folder.glob("*.yaml")):
+            name = path.name.removesuffix(".yaml")
+            if name in out or name in broken:
+                continue
             try:
-                manifest = read_manifest(path)
+                out[name] = read_manifest(path)
             except ZooError as e:
                 if strict:
                     raise
+                broken.add(name)
                 if skipped is None:
                     warnings.warn(f"skipped a zoo manifest: {e}", stacklevel=2)
                 else:
                     skipped.append(str(e))
-                continue
-            out.setdefault(manifest.name, manifest)
     return out
 
 
@@ -132,6 +136,8 @@ def _is_plain_name(name: str) -> bool:
 
 
 def _cache_dir(manifest: Manifest) -> Path:
+    if not _is_plain_name(manifest.name):  # validated manifests never get here
+        raise ZooError(f"zoo entry name {manifest.name!r} is not a plain name")
     return zoo_cache_dir() / manifest.name
 
 
@@ -148,7 +154,14 @@ def _shipped_file(manifest: Manifest) -> Path | None:
     path = manifest.file.get("path")
     if not path or manifest.source is None:
         return None
-    return (manifest.source.parent / path).resolve()
+    folder = manifest.source.parent.resolve()
+    shipped = (folder / path).resolve()
+    if not shipped.is_relative_to(folder):
+        raise ZooError(
+            f"{manifest.source}: 'file.path' {path!r} leaves the manifest's folder; a shipped "
+            "file sits beside its manifest (use 'file.url' for anything else)"
+        )
+    return shipped
 
 
 def import_record(manifest: Manifest) -> dict | None:
@@ -167,7 +180,10 @@ def _imported_hash(manifest: Manifest) -> tuple[str, int] | None:
         return None
     try:
         data = json.loads(record.read_text())
-        return str(data["sha256"]), int(data["size"])
+        sha, size = str(data["sha256"]).strip().lower(), int(data["size"])
+        if not re.fullmatch(r"[0-9a-f]{64}", sha):
+            raise ValueError(f"sha256 {data['sha256']!r} is not 64 hex digits")
+        return sha, size
     except (ValueError, KeyError, TypeError) as e:
         raise ZooError(
             f"zoo entry {manifest.name!r}: its import record {record} is unreadable ({e}); "
@@ -382,7 +398,8 @@ def verify(*, progress: bool = False) -> builtins.list[tuple[str, Path | None, s
                 )
             rows.append((name, path, "ok"))
         except ZooError as e:
-            rows.append((name, path, ("BAD: " if path == shipped else "deleted: ") + str(e)))
+            # A bad cached copy is deleted; a shipped file, or one behind a broken record, stays.
+            rows.append((name, path, ("BAD: " if path.exists() else "deleted: ") + str(e)))
     return rows
 
 

@@ -57,6 +57,10 @@ _INPUT_REQUIRED = ("image_size", "channels", "mean", "std")
 _FILE_REQUIRED = ("sha256", "format")
 _METRICS_REQUIRED = ("benchmark", "split", "samples", "mae_s")
 _SHA256_RE = re.compile(r"[0-9a-f]{64}")
+#: An entry name: it names the manifest file and the cache folder, so no path characters.
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
+#: Metrics that are a number or null (a run whose MAE is NaN publishes null).
+_METRIC_NUMBERS = ("mae_s", "std_s", "baseline_mae_s", "nll", "coverage90")
 
 
 @dataclass
@@ -139,6 +143,12 @@ def validate(data: Any, source: Path | str | None = None) -> dict[str, Any]:
     unknown = sorted(set(data) - set(_TOP_REQUIRED) - set(_TOP_OPTIONAL))
     if unknown:
         raise ZooError(f"{where}: unknown field(s) {', '.join(map(repr, unknown))}")
+    name = data["name"]
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name) or name.endswith("."):
+        raise ZooError(
+            f"{where}: 'name' must be letters, digits and . _ + - (not starting with . or "
+            f"ending with it), got {name!r}"
+        )
     if data["kind"] not in KINDS:
         raise ZooError(
             f"{where}: field 'kind' must be one of {', '.join(KINDS)}, got {data['kind']!r}"
@@ -168,6 +178,9 @@ def validate(data: Any, source: Path | str | None = None) -> dict[str, Any]:
     size = file.get("size")
     if size is not None and (not isinstance(size, int) or isinstance(size, bool) or size < 0):
         raise ZooError(f"{where}: 'file.size' must be a number of bytes, got {size!r}")
+    parameters = data["model"]["parameters"]  # required for every kind
+    if not _is_count(parameters):
+        raise ZooError(f"{where}: 'model.parameters' must be a count, got {parameters!r}")
     metrics = data.get("metrics")
     if metrics is not None:
         if not isinstance(metrics, dict):
@@ -175,7 +188,33 @@ def validate(data: Any, source: Path | str | None = None) -> dict[str, Any]:
         for key in _METRICS_REQUIRED:
             if key not in metrics:
                 raise ZooError(f"{where}: missing field 'metrics.{key}'")
+        if metrics["samples"] is not None and not _is_count(metrics["samples"]):  # None: unknown
+            raise ZooError(
+                f"{where}: 'metrics.samples' must be a count, got {metrics['samples']!r}"
+            )
+        for key in _METRIC_NUMBERS:
+            value = metrics.get(key)
+            if value is not None and not _is_number(value):
+                raise ZooError(f"{where}: 'metrics.{key}' must be a number, got {value!r}")
+        buckets = metrics.get("buckets") or {}
+        if not isinstance(buckets, dict):
+            raise ZooError(f"{where}: 'metrics.buckets' must be a mapping")
+        for label, bucket in buckets.items():
+            ok = isinstance(bucket, dict) and _is_count(bucket.get("samples"))
+            if not ok or not (bucket.get("mae_s") is None or _is_number(bucket["mae_s"])):
+                raise ZooError(
+                    f"{where}: 'metrics.buckets.{label}' must hold samples (a count) and "
+                    f"mae_s (a number or null), got {bucket!r}"
+                )
     return data
+
+
+def _is_count(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def migrate(data: dict[str, Any], source: Path | str | None = None) -> tuple[dict[str, Any], int]:
@@ -272,16 +311,23 @@ def read_manifest(path: Path | str) -> Manifest:
     """Read, migrate and validate one manifest file."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as e:
         raise ZooError(f"manifest {path}: not valid YAML: {e}") from e
+    except (OSError, UnicodeDecodeError) as e:
+        raise ZooError(f"manifest {path}: cannot be read: {e}") from e
     if not isinstance(data, dict):
         raise ZooError(f"manifest {path}: expected a mapping of fields")
-    data, version = migrate(data, path)
-    if version < 2:
-        _fill_from_model(data, path)
+    try:
+        data, version = migrate(data, path)
+        if version < 2:
+            _fill_from_model(data, path)
+    except ZooError:
+        raise
+    except Exception as e:  # a format-1 value of the wrong type, an architecture that fails
+        raise ZooError(f"manifest {path} (format 1): cannot migrate it: {e!r}") from e
     validate(data, path)
-    expected = path.name.removesuffix(".yaml").removesuffix(".yml")
+    expected = path.name.removesuffix(".yaml")
     if data["name"] != expected:
         raise ZooError(f"manifest {path}: name {data['name']!r} differs from its file name")
     return Manifest(data, source=path, migrated_from=version if version < FORMAT_VERSION else None)
@@ -303,7 +349,7 @@ def _fill_from_model(data: dict[str, Any], path: Path) -> None:
             fuser_args=m["fuser_args"],
             head_args=m["head_args"],
         )
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
         raise ZooError(f"manifest {path}: cannot build its architecture: {e}") from e
     m.setdefault("parameters", sum(p.numel() for p in net.parameters()))
     complete_input(data, net.input_spec)

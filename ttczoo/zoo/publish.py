@@ -296,7 +296,13 @@ def add_checkpoint(
     state = {
         k.removeprefix("net."): v for k, v in ckpt["state_dict"].items() if k.startswith("net.")
     }
-    net.load_state_dict(state, strict=True)
+    try:
+        net.load_state_dict(state, strict=True)
+    except RuntimeError as e:  # torch lists the missing, unexpected and mis-shaped keys
+        raise ZooError(
+            f"{checkpoint}: its net.* weights do not fit the architecture its hyperparameters "
+            f"describe ({hp['backbone']} + {hp['fuser']} + {hp['head']}): {e}"
+        ) from None
     weights = folder / f"{name}.safetensors"
     sha, size = save_safetensors(
         net.state_dict(), weights, {"ttczoo_entry": name, "kind": "ttcnet"}
