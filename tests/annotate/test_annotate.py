@@ -171,18 +171,48 @@ def test_corrections_apply(tmp_path):
     fix = Corrections.from_dict(
         {0: {"label": 1}, 5: {"add": [[30, 10, 70, 70]]}, 3: {"remove": "all"}}
     )
-    rec = Recording(
-        annotate_recording(
-            tmp_path / "r.mat",
-            tmp_path / "r",
-            calib=CALIB,
-            boxes=boxes,
-            corrections=fix,
-            progress=False,
-        )
-    )
+    rec = Recording(_annotate(tmp_path, "r", boxes=boxes, corrections=fix))
     assert rec.labels.tolist() == [1, 0, 0, 0, 1, 1]
     assert rec.ground_truth()["label_overridden"].tolist() == [1, 0, 0, 0, 0, 0]
+
+
+def _annotate(tmp_path, out: str = "out", **kwargs):
+    """Annotate ``tmp_path/r.mat`` (made by ``_scene``) into ``tmp_path/out``."""
+    return annotate_recording(
+        tmp_path / "r.mat", tmp_path / out, calib=CALIB, progress=False, **kwargs
+    )
+
+
+@pytest.mark.parametrize(
+    ("found", "expected"),
+    [
+        ([], 0),
+        ([10, 10, 20, 20, 0.9], 1),  # one box as 5 values
+        (np.array([[10, 10, 20, 20, 0.9]], np.float32), 1),
+    ],
+)
+def test_detector_rows(tmp_path, found, expected):
+    _scene(tmp_path / "r.mat")
+    out = _annotate(tmp_path, detector=lambda img: found, score_threshold=None)
+    assert (Recording(out).ground_truth()["num_boxes"] == expected).all()
+
+
+@pytest.mark.parametrize("shape", [(5, 6), (5, 4)])
+def test_detector_rows_are_never_regrouped(tmp_path, shape):
+    _scene(tmp_path / "r.mat")
+    rows = np.arange(np.prod(shape), dtype=np.float64).reshape(shape)
+    message = rf"frame 0: boxes of shape \({shape[0]}, {shape[1]}\)"
+    with pytest.raises(AnnotationError, match=message):
+        _annotate(tmp_path, detector=lambda img: rows)
+
+
+def test_annotate_recording_picks_its_section_of_a_per_recording_file(tmp_path):
+    boxes = _scene(tmp_path / "r.mat")
+    fix = Corrections(recordings={"r": Corrections.from_dict({0: {"label": 1}})}, source="fix")
+    assert Recording(_annotate(tmp_path, boxes=boxes, corrections=fix)).labels[0] == 1
+    other = Corrections(recordings={"q": Corrections()}, source="fix")
+    with pytest.raises(ValueError, match=r"fix: no section for recording 'r' \(sections: q\)"):
+        _annotate(tmp_path, "o2", boxes=boxes, corrections=other)
 
 
 def test_bad_inputs_leave_finished_output(tmp_path):

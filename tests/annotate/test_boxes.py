@@ -226,3 +226,23 @@ def test_box_numbering_from_0_or_1_is_never_guessed_when_ambiguous(tmp_path):
     assert first_x1(read_box_dir(folder("zero", [0, 3]), 5, allow_missing=True))[3] == 3.0
     with pytest.raises(BoxFileError, match=r"numbering from 1, inferred; give first_index"):
         read_box_dir(folder("gap", [1, 2, 5]), 5)
+
+
+def test_corrections_of_the_wrong_shape_are_named(tmp_path):
+    path = tmp_path / "fix.yaml"
+    for text, message in (
+        ("frames: [1, 2]\n", "'frames' must map frame numbers .* got a list"),
+        ("recordings:\n  a: 3\n", "recording 'a' must map to"),
+    ):
+        path.write_text(text)
+        with pytest.raises(BoxFileError, match=message):
+            Corrections.from_file(path)
+
+
+def test_overlapping_corrections_combine_kinds_but_never_replace_one_another():
+    fix = Corrections.from_dict({"0-5": {"label": 0}, 3: {"add": [[0, 0, 10, 10]]}})
+    assert fix.frames[3] == {"label": 0, "add": fix.frames[3]["add"]} and len(fix.frames) == 6
+    with pytest.raises(BoxFileError, match=r"frame 3: entries 3 and '0-5' both set 'add'"):
+        Corrections.from_dict({3: {"add": [[0, 0, 10, 10]]}, "0-5": {"add": [[5, 5, 9, 9]]}})
+    with pytest.raises(BoxFileError, match=r"frame 4: .* mix 'boxes' with add/remove"):
+        Corrections.from_dict({4: {"boxes": [[1, 1, 2, 2]]}, "2-4": {"remove": "all"}})

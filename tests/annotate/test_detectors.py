@@ -76,6 +76,17 @@ def test_faster_rcnn_bad_weights(tmp_path):
         FasterRCNNDetector(tmp_path / "bad.pt", arch="mobilenet_v3_large_320_fpn")
     with pytest.raises(ValueError, match="unknown Faster R-CNN arch"):
         FasterRCNNDetector(tmp_path / "bad.pt", arch="vgg")
+    # Not a torch file, a bare tensor, a pickled module: a clean message naming the file.
+    (tmp_path / "text.pt").write_text("not weights")
+    torch.save(torch.zeros(3), tmp_path / "tensor.pt")
+    torch.save(torch.nn.Linear(2, 2), tmp_path / "module.pt")
+    for name, message in (
+        ("text.pt", "that loads without unpickling code"),
+        ("tensor.pt", "holds a Tensor, not a"),
+        ("module.pt", "that loads without unpickling code"),
+    ):
+        with pytest.raises(ValueError, match=rf"{name}: .*{message}"):
+            FasterRCNNDetector(tmp_path / name, arch="mobilenet_v3_large_320_fpn")
 
 
 class _FakeHOG:

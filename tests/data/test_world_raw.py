@@ -259,3 +259,16 @@ def test_explain_disagreement(distances, in_view, visibility, annotated_m, cause
     sim, truth = _one_frame(distances, in_view, visibility)
     assert cause in DISAGREEMENT_CAUSES
     assert explain_disagreement(sim, 0, annotated_m, truth) == cause
+
+
+def test_a_rerun_removes_what_a_killed_write_left(tmp_path):
+    from ttczoo.data.world_raw import write_world_raw
+
+    out = tmp_path / "raw"
+    out.mkdir()
+    stale = out / ".rec_0000.mat.0badf00d.tmp"  # write_raw_mat's temporary file, never renamed
+    stale.write_bytes(b"\0" * 1024)
+    (out / ".other.mat.0badf00d.tmp").write_bytes(b"")  # not ours to remove
+    write_world_raw(TINY, out, version="7.3", progress=False)
+    assert (out / "rec_0000.mat").is_file() and not stale.exists()
+    assert (out / ".other.mat.0badf00d.tmp").exists()

@@ -183,6 +183,13 @@ def annotate_recording(
     if box_distance not in BOX_DISTANCE_RULES:
         raise ValueError(f"box_distance must be one of {BOX_DISTANCE_RULES}, got {box_distance!r}")
     corrections = corrections if corrections is not None else Corrections()
+    if corrections.per_recording:  # a file with a recordings: section, as annotate_folder reads
+        if src.stem not in corrections.recordings:
+            raise ValueError(
+                f"{corrections.source}: no section for recording {src.stem!r} (sections: "
+                f"{', '.join(sorted(corrections.recordings)) or 'none'})"
+            )
+        corrections = corrections.for_recording(src.stem)
     with RawRecording(src) as raw:
         num = raw.num_frames
         if num < 1:
@@ -221,13 +228,7 @@ def annotate_recording(
             for i in tqdm(range(num), desc=f"{src.stem} left", disable=not progress, leave=False):
                 img = first if i == 0 else raw.left(i)
                 _check_size(img, width, height, src, "left_imgs", i)
-                found = detector(img) if detector is not None else boxes[i]
-                try:
-                    found = np.asarray(found, dtype=np.float64).reshape(-1, 5)
-                except ValueError:
-                    raise AnnotationError(
-                        f"{src}: frame {i}: boxes of shape {np.shape(found)}, expected (n, 5)"
-                    ) from None
+                found = _box_rows(detector(img) if detector is not None else boxes[i], src, i)
                 found = filter_boxes(found, score_threshold=score_threshold, nms_iou=nms_iou)
                 kept.append(corrections.apply(i, found))
                 writer.write_frame("left", i, _resize(img, size))
@@ -263,6 +264,25 @@ def annotate_recording(
                 label_overridden=overridden,
             )
     return out
+
+
+def _box_rows(found, src: Path, i: int) -> np.ndarray:
+    """``(n, 5)`` boxes from a detector's or a box list's rows; one box may come as 5 values."""
+    try:
+        rows = np.asarray(found, dtype=np.float64)
+    except (TypeError, ValueError):
+        rows = None
+    if rows is not None and rows.size == 0:
+        return np.zeros((0, 5))
+    if rows is not None and rows.shape == (5,):
+        return rows.reshape(1, 5)
+    if rows is None or rows.ndim != 2 or rows.shape[1] != 5:
+        # Never regroup: 5 rows of 6 values would read as 6 boxes of garbage.
+        raise AnnotationError(
+            f"{src}: frame {i}: boxes of shape {np.shape(found)}, expected (n, 5) rows of "
+            "x1 y1 x2 y2 score"
+        )
+    return rows
 
 
 def _check_size(img: np.ndarray, width: int, height: int, src: Path, key: str, i: int) -> None:

@@ -264,6 +264,12 @@ class Corrections:
             recs = data["recordings"] or {}
             if "frames" in data or not isinstance(recs, dict):
                 raise BoxFileError(f"{path}: use either 'frames' or 'recordings: {{name: ...}}'")
+            bad = [str(name) for name, entry in recs.items() if not isinstance(entry or {}, dict)]
+            if bad:
+                raise BoxFileError(
+                    f"{path}: recording {bad[0]!r} must map to {{frames: {{...}}}}, "
+                    f"got {recs[bad[0]]!r}"
+                )
             return cls(
                 recordings={
                     str(name): cls.from_dict((entry or {}).get("frames"), f"{path} [{name}]")
@@ -276,7 +282,13 @@ class Corrections:
     @classmethod
     def from_dict(cls, frames: dict | None, source: str = "corrections") -> Corrections:
         """Parse a ``frames`` mapping ``{frame or "a-b": {add|remove|boxes|label: ...}}``."""
+        if frames is not None and not isinstance(frames, dict):
+            raise BoxFileError(
+                f"{source}: 'frames' must map frame numbers or ranges 'a-b' to corrections, "
+                f"got a {type(frames).__name__}"
+            )
         parsed: dict[int, dict] = {}
+        given: dict[int, object] = {}  # frame -> the first entry that corrected it
         for key, entry in (frames or {}).items():
             where = f"{source} frame {key}"
             if not isinstance(entry, dict) or not set(entry) <= set(cls._KEYS):
@@ -296,7 +308,20 @@ class Corrections:
                     raise BoxFileError(f"{where}: label must be 0 or 1, got {entry['label']!r}")
                 fix["label"] = int(entry["label"])
             for frame in _frame_keys(key, where):
-                parsed.setdefault(frame, {}).update(fix)
+                fixes = parsed.setdefault(frame, {})
+                # Two entries covering a frame (a range and the frame itself) may add different
+                # kinds of fix, but not replace one another's add list or label silently, nor
+                # mix an override ('boxes') with edits.
+                clash = sorted(set(fix) & set(fixes))
+                merged = set(fix) | set(fixes)
+                if clash or ("boxes" in merged and merged & {"add", "remove"}):
+                    what = f"both set {clash[0]!r}" if clash else "mix 'boxes' with add/remove"
+                    raise BoxFileError(
+                        f"{source}: frame {frame}: entries {given[frame]!r} and {key!r} {what}; "
+                        "give each frame one correction of each kind"
+                    )
+                fixes.update(fix)
+                given.setdefault(frame, key)
         return cls(parsed, source=source)
 
     def for_recording(self, name: str) -> Corrections:

@@ -185,10 +185,20 @@ class FasterRCNNDetector:
         model = builder(
             weights=None, weights_backbone=None, num_classes=num_classes, **model_kwargs
         )
-        state = torch.load(weights, map_location="cpu", weights_only=True)
+        try:
+            state = torch.load(weights, map_location="cpu", weights_only=True)
+        except Exception as e:  # not a torch file, or a pickle beyond plain tensors
+            raise ValueError(
+                f"{weights}: not a {_FRCNN_ARCHS[arch]} state dict that loads without "
+                f"unpickling code ({type(e).__name__}: {str(e).splitlines()[0][:200]})"
+            ) from None
         for key in ("model", "state_dict"):
             if isinstance(state, dict) and isinstance(state.get(key), dict):
                 state = state[key]
+        if not isinstance(state, dict):
+            raise ValueError(
+                f"{weights}: holds a {type(state).__name__}, not a {_FRCNN_ARCHS[arch]} state dict"
+            )
         try:
             model.load_state_dict(state)
         except RuntimeError as e:

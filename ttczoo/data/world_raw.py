@@ -21,6 +21,7 @@ platform) next to the camera's (``camera_near_collision``); ``compare_annotation
 from __future__ import annotations
 
 import dataclasses
+import glob
 import json
 from pathlib import Path
 
@@ -170,6 +171,8 @@ def write_world_raw(
         target = out / f"{names[i]}.mat"
         if target.is_file():
             continue
+        for stale in out.glob(f".{glob.escape(target.name)}.*.tmp"):  # a killed write's
+            stale.unlink(missing_ok=True)
         sim = world.simulate(i)
         write_box_files(exact_boxes(sim), out / BOXES / names[i])
         (out / TRUTH).mkdir(exist_ok=True)
