@@ -130,6 +130,33 @@ def test_unknown_part_keyword_fails_listing_the_accepted_ones(tmp_path, in_tmp, 
     assert "reduced_chanels" in err and "reduced_channels" in err
 
 
+@pytest.mark.parametrize(
+    ("args", "says", "never"),
+    [
+        (
+            ["--model.fuser_args", "{in_channels: 3}"],
+            "'in_channels' in model.fuser_args are wired",
+            None,
+        ),
+        (["--model.head_args", "{hidden: 3}"], "accepted: hidden_features, dropout", "in_features"),
+        (
+            ["--model.backbone", "timm/resnet18", "--model.backbone_args", "{foo: 1}"],
+            "timm/resnet18 does not take 'foo'",
+            None,
+        ),
+    ],
+)
+def test_part_keywords_are_checked_before_any_work(tmp_path, in_tmp, capsys, args, says, never):
+    """Wired keywords are refused, never offered; a timm model's are checked by building it."""
+    missing = tmp_path / "never_created"
+    with pytest.raises(SystemExit):
+        main(["fit", "--data.recordings", str(missing), *args])
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err, err
+    assert never is None or never not in err
+    assert not missing.exists()
+
+
 def test_print_config_shows_the_links(in_tmp, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["fit", "--config", str(_repo_config("quickstart.yaml")), "--print_config"])

@@ -69,16 +69,30 @@ def test_target_mean_is_subtracted_for_the_loss_and_stored_in_the_checkpoint(tmp
     assert restored.hparams.backbone == "resnet8"
 
 
+def _tiny(head: str = "regression", **kwargs) -> TTCModule:
+    """A one-frame ResNet-8 + pool module at 16 px."""
+    args = {"num_frames": 1, "image_size": 16, "head_args": {"hidden_features": 4}, **kwargs}
+    return TTCModule(backbone="resnet8", fuser="pool", head=head, **args)
+
+
 def test_predictions_are_clamped_to_the_horizon():
-    model = TTCModule(
-        backbone="resnet8",
-        fuser="pool",
-        head="regression",
-        head_args={"hidden_features": 4},
-        num_frames=1,
-        image_size=16,
-        target_mean=100.0,
-        horizon_s=6.0,
-    )
+    model = _tiny(target_mean=100.0, horizon_s=6.0)
     clip = torch.zeros(2, 1, 3, 16, 16, dtype=torch.uint8)
     assert torch.all(model.eval()(clip) == 6.0)
+
+
+def test_bins_cover_the_wired_horizon_and_buckets_follow_it():
+    from ttczoo.models import create_model
+    from ttczoo.registry import HEADS
+
+    head = HEADS.build("bins", 4)
+    assert head.num_bins == 60 and head.num_bins * head.bin_width_s == pytest.approx(6.0)
+    module = _tiny("bins", horizon_s=8.0, target_mean=4.0)
+    bins = module.net.head
+    assert bins.num_bins == 80 and bins.bin_of(torch.tensor([7.5])).item() == 74
+    logits = torch.full((1, 80), -30.0)
+    logits[0, -1] = 30.0  # all mass on the last bin: the horizon, not 6 s
+    assert module.seconds(logits).item() == pytest.approx(8.0, abs=1e-3)
+    assert module.bucket_edges == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
+    with pytest.raises(TypeError, match="'horizon_s' that is wired"):
+        create_model("resnet8", "pool", "bins", num_frames=1, head_args={"horizon_s": 3.0})

@@ -121,9 +121,9 @@ BUILTIN_DEFAULTS = {
         "pool": {"in_channels": REQUIRED, "num_frames": REQUIRED, "feature_size": REQUIRED},
     },
     "head": {
-        "bins": {"in_features": REQUIRED, "num_bins": 60, "bin_width_s": 0.1,
+        "bins": {"in_features": REQUIRED, "num_bins": None, "bin_width_s": 0.1,
                  "label_smoothing": 0.0, "hidden_features": 2048, "dropout": 0.5,
-                 "target_mean": 0.0},
+                 "target_mean": 0.0, "horizon_s": 6.0},
         "gaussian": {"in_features": REQUIRED, "hidden_features": 2048, "dropout": 0.5},
         "regression": {"in_features": REQUIRED, "hidden_features": 2048, "dropout": 0.5},
     },

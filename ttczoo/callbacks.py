@@ -56,7 +56,7 @@ class PredictionCSVWriter(BasePredictionWriter):
                         names[rec] if names is not None else rec,
                         cols["end_frame"][i],
                         f"{cols['ttc_s_pred'][i]:.3f}",
-                        "" if true != true else f"{true:.1f}",
+                        "" if true != true else f"{true:.4f}",  # exact at any fps
                     ]
                     if with_var:
                         row.append(f"{cols['ttc_s_var'][i]:.4f}")

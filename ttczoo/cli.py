@@ -10,6 +10,7 @@ command dispatch lives in :mod:`ttczoo.commands`, so the tools start without Lig
 from __future__ import annotations
 
 import inspect
+from pathlib import Path
 
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
@@ -70,6 +71,9 @@ class TTCCLI(LightningCLI):
                 apply_zoo_input(config)
             else:
                 check_parts(config.model)
+                ckpt_path = config.get("ckpt_path")
+                if self.subcommand in ("validate", "test", "predict") and ckpt_path:
+                    apply_checkpoint_input(config, ckpt_path)
         except (KeyError, TypeError, ValueError) as e:
             self.parser.error(str(e))
 
@@ -87,6 +91,44 @@ class TTCCLI(LightningCLI):
                 else None
             )
             self.trainer.test(self.model, datamodule=self.datamodule, ckpt_path=ckpt)
+
+
+def _fix_data_input(config, wanted: dict, source: str) -> None:
+    """Data values left at their defaults take ``wanted``'s; a different explicit one is an
+    error, since the architecture from ``source`` fixes it."""
+    defaults = {
+        k: p.default for k, p in inspect.signature(ClipDataModule.__init__).parameters.items()
+    }
+    for key, value in wanted.items():
+        current = config.data.get(key)
+        if current not in (defaults[key], value):
+            raise ValueError(
+                f"data.{key}={current} does not fit {source}, which takes {key}={value}; "
+                f"leave data.{key} out"
+            )
+        config.data[key] = value
+        config.model[key] = value
+
+
+def apply_checkpoint_input(config, ckpt_path) -> None:
+    """``validate``/``test``/``predict --ckpt_path``: the data serves the checkpoint's input.
+
+    Lightning puts the checkpoint's hyperparameters into ``model`` (so a run started from
+    ``--model.zoo`` comes back with the resolved architecture and no zoo), but frames, image size
+    and horizon come from the data: left at their defaults they would build another net.
+    """
+    import torch
+
+    path = Path(ckpt_path)
+    if not path.is_file():
+        return  # Lightning reports it
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+    except Exception:  # not ours to judge: Lightning loads it next and reports the problem
+        return
+    hparams = (ckpt.get("hyper_parameters") or {}) if isinstance(ckpt, dict) else {}
+    wanted = {k: hparams[k] for k in ("num_frames", "image_size", "horizon_s") if hparams.get(k)}
+    _fix_data_input(config, wanted, f"checkpoint {path}")
 
 
 def apply_zoo_input(config) -> None:
@@ -108,23 +150,16 @@ def apply_zoo_input(config) -> None:
             "as a backbone initialisation: "
             f"model.backbone_args: {{pretrained: zoo:{manifest.name}}}"
         )
-    defaults = {
-        k: p.default for k, p in inspect.signature(ClipDataModule.__init__).parameters.items()
-    }
     wanted = {
         "num_frames": manifest.num_frames,
         "image_size": manifest.image_size[0],
         "horizon_s": float(manifest.model.get("horizon_s", 6.0)),
     }
-    for key, value in wanted.items():
-        current = config.data.get(key)
-        if current not in (defaults[key], value):
-            raise ValueError(
-                f"data.{key}={current} does not fit zoo entry {manifest.name!r}, which takes "
-                f"{key}={value}; leave data.{key} out"
-            )
-        config.data[key] = value
-        config.model[key] = value
+    _fix_data_input(config, wanted, f"zoo entry {manifest.name!r}")
+
+
+#: Leading positional parameters each kind of part gets from the others (see create_model).
+_WIRED_POSITIONAL = {"backbone": 0, "fuser": 3, "head": 1}
 
 
 def check_parts(model_config) -> None:
@@ -135,15 +170,39 @@ def check_parts(model_config) -> None:
         name = model_config[name_key]
         registry.get(name)
         given = dict(model_config.get(f"{name_key}_args") or {})
-        params = inspect.signature(registry.get(name)).parameters.values()
+        params = list(inspect.signature(registry.get(name)).parameters.values())
+        positional = [
+            p.name for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)
+        ]
+        wired = set(positional[: _WIRED_POSITIONAL[name_key]])
+        if name_key == "head":
+            wired |= {"target_mean", "horizon_s"}  # from the module (the data's)
+        where = f"model.{name_key}_args"
+        repeated = sorted(set(given) & wired)
+        if repeated:
+            raise TypeError(
+                f"{registry.kind} {name!r}: {', '.join(map(repr, repeated))} in {where} "
+                "are wired from the other parts (and the data); leave them out"
+            )
         if any(p.kind is p.VAR_KEYWORD for p in params):
+            # e.g. timm/<model>: its keywords are timm's; build it on the meta device (no
+            # memory, no weights) to find out now rather than after the data is ready.
+            import torch
+
+            try:
+                with torch.device("meta"):
+                    registry.build(name, **{k: v for k, v in given.items() if k != "pretrained"})
+            except TypeError:
+                raise
+            except Exception:  # anything else is the build's business, reported then
+                pass
             continue
-        accepted = registry.accepted_kwargs(name)
+        accepted = [k for k in registry.accepted_kwargs(name) if k not in wired]
         unknown = sorted(set(given) - set(accepted))
         if unknown:
             raise TypeError(
                 f"{registry.kind} {name!r} got unexpected keyword argument(s) "
-                f"{', '.join(map(repr, unknown))} in model.{name_key}_args; "
+                f"{', '.join(map(repr, unknown))} in {where}; "
                 f"accepted: {', '.join(accepted) or '(none)'}"
             )
 

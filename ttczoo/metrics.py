@@ -6,12 +6,13 @@ and its memory does not grow with the test set.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
 from torchmetrics import Metric
 
-__all__ = ["HorizonMAE", "bucket_label", "format_bucket_table"]
+__all__ = ["HorizonMAE", "bucket_label", "format_bucket_table", "whole_second_edges"]
 
 
 def bucket_label(lo: float, hi: float) -> str:
@@ -112,3 +113,8 @@ def format_bucket_table(
             f"   model / baseline = {ratio:.2f}"
         )
     return "\n".join(lines)
+
+
+def whole_second_edges(horizon_s: float) -> list[float]:
+    """Bucket edges at whole seconds up to the horizon: 0, 1, ..., 6 for 6 s (the paper's)."""
+    return [float(e) for e in range(0, math.ceil(horizon_s) + 1)]

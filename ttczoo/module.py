@@ -15,7 +15,7 @@ import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torchmetrics import MeanMetric
 
-from ttczoo.metrics import HorizonMAE, format_bucket_table
+from ttczoo.metrics import HorizonMAE, format_bucket_table, whole_second_edges
 from ttczoo.models import TTCNet, create_model
 
 __all__ = ["TTCModule"]
@@ -42,7 +42,8 @@ class TTCModule(L.LightningModule):
         image_size: side of the frames the backbone sees (linked from the data).
         target_mean: training-target mean, seconds (linked from the data; saved with the weights).
         horizon_s: predictions are clamped to [0, horizon_s] (linked from the data).
-        bucket_edges: horizon buckets of the reported MAE, seconds.
+        bucket_edges: horizon buckets of the reported MAE, seconds (default: whole seconds up to
+            the horizon).
         optimizer: optimiser factory; the paper's SGD with lr 0.001 by default.
         lr_scheduler: optional scheduler factory (stepped per epoch, monitoring val/mae).
         zoo: start from zoo entry ``zoo`` (``ttczoo.zoo.list()``): its architecture, target
@@ -64,7 +65,7 @@ class TTCModule(L.LightningModule):
         image_size: int | None = None,
         target_mean: float = 0.0,
         horizon_s: float = 6.0,
-        bucket_edges: Sequence[float] = (0, 1, 2, 3, 4, 5, 6),
+        bucket_edges: Sequence[float] | None = None,
         optimizer: OptimizerCallable = torch.optim.SGD,
         lr_scheduler: LRSchedulerCallable | None = None,
         zoo: str | None = None,
@@ -106,6 +107,7 @@ class TTCModule(L.LightningModule):
             fuser_args=fuser_args,
             head_args=head_args,
             target_mean=target_mean,
+            horizon_s=horizon_s,
         )
         self.zoo_origin = None
         if zoo_entry is not None:
@@ -114,6 +116,8 @@ class TTCModule(L.LightningModule):
             load_weights_into(self.net, zoo_entry)
             self.zoo_origin = zoo_entry.name
         self.horizon_s = horizon_s
+        if bucket_edges is None:
+            bucket_edges = whole_second_edges(horizon_s)
         self.bucket_edges = [float(e) for e in bucket_edges]
         self.optimizer_factory = optimizer
         self.scheduler_factory = lr_scheduler

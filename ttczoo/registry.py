@@ -213,7 +213,7 @@ class Registry:
             return self._bind(prefix, name)
         names = self._all_names()
         close = difflib.get_close_matches(str(name), names, n=3)
-        hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else "."
         raise UnknownPartError(
             f"unknown {self.kind} {name!r}{hint} Registered {self.kind}s: "
             f"{', '.join(names) or '(none)'}. Third-party parts register through the "

@@ -106,6 +106,16 @@ def test_loader_batches(tiny_recordings):
     assert batch["clip"].shape == (5, 4, 3, 16, 16) and batch["ttc_s"].shape == (5,)
 
 
+def test_a_lone_last_training_sample_is_dropped_and_only_then(tiny_recordings):
+    """A training batch of one breaks BatchNorm on 1x1 maps; other remainders stay."""
+    kwargs = {"recordings": tiny_recordings, "num_frames": 3, "image_size": 8}
+    size = len(ClipDataModule(**kwargs).dataset("train"))
+    for batch_size, dropped in ((size - 1, True), (size - 2, False), (size, False)):
+        loader = ClipDataModule(**kwargs, batch_size=batch_size).train_dataloader()
+        assert loader.drop_last is dropped
+        assert min(len(b["ttc_s"]) for b in loader) > 1
+
+
 def test_an_empty_split_says_so(tmp_path):
     for r in range(2):
         write_tiny_recording(tmp_path / f"rec_{r}", periodic_labels(60))

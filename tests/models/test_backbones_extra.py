@@ -265,3 +265,16 @@ def test_loader_drop_and_strict() -> None:
         load_state_dict_into(
             module, state, source="f.pt", what="Net", prefix="net.", ignore=("head.",), strict=True
         )
+
+
+def test_resnet8_smallest_image_runs_and_a_smaller_one_is_refused():
+    import torch
+
+    from ttczoo.registry import BACKBONES
+
+    net = BACKBONES.build("resnet8", image_size=5)
+    assert net.feature_shape(1) == (1, 1, 1)
+    out = net.forward_frames(torch.zeros(2, 1, 5, 5))
+    assert out.shape == (2, net.out_channels, 1, 1)
+    with pytest.raises(ValueError, match="image_size must be >= 5"):
+        BACKBONES.build("resnet8", image_size=4)

@@ -167,6 +167,14 @@ def test_fit_fine_tunes_from_the_entry_and_its_checkpoint_loads_without_the_zoo(
     assert module.hparams.zoo is None and module.hparams.num_frames == 3
     for k, v in module.net.state_dict().items():
         torch.testing.assert_close(v, tuned[k])
+    # test --ckpt_path with the run's own arguments (the zoo entry is gone by now) or none: the
+    # data takes the checkpoint's frames and image size, not its defaults (6 frames, 112 px).
+    data = ["--data.recordings", str(recordings), *QUIET]
+    for extra in (["--model.zoo", manifest.name], []):
+        ckpt = ["--ckpt_path", str(tmp_path / "tuned" / "last.ckpt")]
+        tested = run_training(["test", *extra, *data, *ckpt])
+        assert tested.datamodule.num_frames == 3 and tested.datamodule.image_size == 16
+        assert "test/mae" in tested.trainer.callback_metrics
 
 
 def test_from_zoo_matches_load_and_conflicts_are_named(published):

@@ -359,18 +359,22 @@ class ClipDataModule(L.LightningDataModule):
         if stage in ("fit", "validate", "test"):
             self._require_labels(stage)
 
-    def _loader(self, split: str, *, shuffle: bool) -> DataLoader:
+    def _loader(self, split: str, *, shuffle: bool, drop_last: bool = False) -> DataLoader:
         return DataLoader(
             self.dataset(split),
             batch_size=self.batch_size,
             shuffle=shuffle,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
-            drop_last=False,
+            drop_last=drop_last,
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
+        # A last training batch of one sample breaks BatchNorm on 1x1 maps (ResNet-8 at 32 px,
+        # I3D): drop it then, and only then (one window an epoch, a new one each epoch).
+        size = len(self.dataset("train"))
+        lone_last = size > 1 and size % self.batch_size == 1
+        return self._loader("train", shuffle=True, drop_last=lone_last)
 
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", shuffle=False)

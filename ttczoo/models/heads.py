@@ -226,8 +226,10 @@ class BinsHead(MLPHead):
 
     Args:
         in_features: Width of the fused features.
-        num_bins: Number of bins (``num_bins * bin_width_s`` is the horizon).
+        num_bins: Number of bins (``num_bins * bin_width_s`` is the horizon); None: enough to
+            cover ``horizon_s``.
         bin_width_s: Bin width in seconds (1 / fps).
+        horizon_s: The longest TTC (wired by ``create_model`` from the data's horizon).
         label_smoothing: Cross-entropy label smoothing.
         hidden_features: Width of the hidden layer.
         dropout: Dropout probability before the output layer.
@@ -242,14 +244,17 @@ class BinsHead(MLPHead):
         self,
         in_features: int,
         *,
-        num_bins: int = 60,
+        num_bins: int | None = None,
         bin_width_s: float = 0.1,
         label_smoothing: float = 0.0,
         hidden_features: int = 2048,
         dropout: float = 0.5,
         target_mean: float = 0.0,
+        horizon_s: float = 6.0,
     ) -> None:
-        if num_bins < 2 or not bin_width_s > 0:
+        if num_bins is None and bin_width_s > 0:
+            num_bins = max(2, round(float(horizon_s) / bin_width_s))
+        if num_bins is None or num_bins < 2 or not bin_width_s > 0:
             raise ValueError(
                 f"BinsHead needs num_bins >= 2 and bin_width_s > 0, got num_bins={num_bins}, "
                 f"bin_width_s={bin_width_s}"

@@ -111,6 +111,7 @@ def create_model(
     fuser_args: dict[str, Any] | None = None,
     head_args: dict[str, Any] | None = None,
     target_mean: float = 0.0,
+    horizon_s: float | None = None,
 ) -> TTCNet:
     """Build a TTCNet from registered part names, wiring the widths between them.
 
@@ -128,6 +129,8 @@ def create_model(
             ``target_mean``, for a head whose factory takes one).
         target_mean: Training mean of ``ttc_s`` in seconds; also passed to the head when its
             factory has a ``target_mean`` parameter (``bins``).
+        horizon_s: The data's horizon, passed to a head whose factory has a ``horizon_s``
+            parameter (``bins`` sizes its bins by it); None leaves the head's default.
 
     Raises:
         UnknownPartError: For an unregistered name (the message lists the registered ones).
@@ -145,14 +148,19 @@ def create_model(
         fuser, net_backbone.out_channels, frames_out, (h, w), **(fuser_args or {})
     )
     head_kwargs = dict(head_args or {})
-    if "target_mean" in HEADS.accepted_kwargs(head):
-        # Heads that work in absolute seconds (bins) need the mean the targets are centred on.
-        if "target_mean" in head_kwargs:
+    # Heads that work in absolute seconds (bins) need the mean the targets are centred on, and
+    # the horizon their range must cover.
+    wired = {"target_mean": target_mean, "horizon_s": horizon_s}
+    for key, value in wired.items():
+        if key not in HEADS.accepted_kwargs(head):
+            continue
+        if key in head_kwargs:
             raise TypeError(
-                f"head {head!r} got keyword argument 'target_mean' that is wired from "
-                "create_model's target_mean; leave it out of its arguments"
+                f"head {head!r} got keyword argument {key!r} that is wired from "
+                f"create_model's {key}; leave it out of its arguments"
             )
-        head_kwargs["target_mean"] = target_mean
+        if value is not None:
+            head_kwargs[key] = value
     net_head = HEADS.build(head, net_fuser.out_features, **head_kwargs)
     return TTCNet(net_backbone, net_fuser, net_head, num_frames=num_frames, target_mean=target_mean)
 

@@ -293,6 +293,7 @@ def build_model(manifest: Manifest) -> nn.Module:
                 fuser_args=m.get("fuser_args") or {},
                 head_args=m.get("head_args") or {},
                 target_mean=float(m["target_mean"]),
+                horizon_s=float(m.get("horizon_s", 6.0)),
             )
         if manifest.kind == "backbone":
             args = {**(m.get("backbone_args") or {}), "image_size": size}

@@ -292,6 +292,7 @@ def add_checkpoint(
         fuser_args=hp.get("fuser_args"),
         head_args=hp.get("head_args"),
         target_mean=float(hp.get("target_mean", 0.0)),
+        horizon_s=float(hp.get("horizon_s", 6.0)),
     )
     state = {
         k.removeprefix("net."): v for k, v in ckpt["state_dict"].items() if k.startswith("net.")
@@ -336,11 +337,14 @@ def add_checkpoint(
     validate(data, manifest_path)
     import inspect
 
+    from ttczoo.metrics import whole_second_edges
+
     accepted = inspect.signature(ClipDataModule.__init__).parameters
     dm_args = {k: v for k, v in dm_hp.items() if k in accepted}
     dm_args.update(batch_size=batch_size, num_workers=num_workers)
     datamodule = ClipDataModule(**dm_args)
-    edges = [float(e) for e in hp.get("bucket_edges", (0, 1, 2, 3, 4, 5, 6))]
+    edges = hp.get("bucket_edges") or whole_second_edges(float(hp.get("horizon_s", 6.0)))
+    edges = [float(e) for e in edges]
     results = evaluate_entry(data, weights, datamodule, progress=progress)
     data["metrics"] = _metrics(results, _data_label(dm_hp), edges)
     write_manifest(data, manifest_path)

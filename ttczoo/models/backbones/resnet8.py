@@ -141,8 +141,12 @@ class ResNet8(FrameBackbone):
     ) -> None:
         if in_channels not in (1, 3):
             raise ValueError(f"in_channels must be 1 (gray) or 3 (RGB), got {in_channels}")
-        if image_size < 3:
-            raise ValueError(f"image_size must be >= 3 for the 3x3 max-pool, got {image_size}")
+        if image_size < 5:
+            # The 5x5/2 conv halves the image before the 3x3 max-pool: 5 px leave it 3x3.
+            raise ValueError(
+                f"image_size must be >= 5 (the 3x3 max-pool runs on the stride-2 conv's output), "
+                f"got {image_size}"
+            )
         # DroNet takes pixels in [0, 1]: mean 0, std 1.
         spec = InputSpec(
             (image_size, image_size),

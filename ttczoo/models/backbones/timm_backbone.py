@@ -120,9 +120,16 @@ class TimmBackbone(FrameBackbone):
         image_size = default_size if image_size is None else int(image_size)
         if cfg is not None and cfg.fixed_input_size and image_size != default_size:
             timm_kwargs.setdefault("img_size", image_size)  # ViTs etc. fix their size at build
-        model = timm.create_model(
-            model_name, pretrained=False, features_only=True, out_indices=(-1,), **timm_kwargs
-        )
+        try:
+            model = timm.create_model(
+                model_name, pretrained=False, features_only=True, out_indices=(-1,), **timm_kwargs
+            )
+        except TypeError as e:  # a keyword this timm model does not take: say whose it is
+            raise TypeError(
+                f"timm/{model_name} does not take {', '.join(map(repr, sorted(timm_kwargs)))} "
+                f"as given ({e}); backbone_args are timm.create_model's keyword arguments "
+                "(e.g. in_chans, drop_rate, drop_path_rate) plus image_size and pretrained"
+            ) from None
         channels = int(timm_kwargs.get("in_chans", 3))
         spec = InputSpec(
             (image_size, image_size),
