@@ -48,7 +48,11 @@ def _show(args: argparse.Namespace) -> None:
         print(f"# read from format {manifest.migrated_from}, shown in the current format")
     print(manifest.to_yaml().rstrip())
     print(f"\nfile: {_where(manifest)}")
-    record = core.import_record(manifest) if manifest.needs_import else None
+    try:
+        record = core.import_record(manifest) if manifest.needs_import else None
+    except ZooError as e:  # show the rest of the entry all the same
+        record = None
+        print(f"import record: {e}")
     if record:
         print(f"imported from {record.get('source')}")
         mean, listed = record.get("mean"), manifest.model.get("target_mean")

@@ -14,7 +14,6 @@ import builtins
 import difflib
 import json
 import os
-import re
 import sysconfig
 import warnings
 from pathlib import Path
@@ -24,7 +23,7 @@ from torch import Tensor, nn
 
 from ttczoo.zoo.errors import ZooError
 from ttczoo.zoo.manifest import Manifest, read_manifest
-from ttczoo.zoo.store import fetch, sha256_file, verify_file, zoo_cache_dir
+from ttczoo.zoo.store import fetch, normal_sha256, sha256_file, verify_file, zoo_cache_dir
 
 __all__ = [
     "IMPORTED",
@@ -165,30 +164,46 @@ def _shipped_file(manifest: Manifest) -> Path | None:
 
 
 def import_record(manifest: Manifest) -> dict | None:
-    """What ``zoo import`` recorded for the entry's cached file (source, hash, mean), if any."""
-    record = _cache_dir(manifest) / IMPORTED
-    try:
-        data = json.loads(record.read_text()) if record.is_file() else None
-    except ValueError:
-        return None
-    return data if isinstance(data, dict) else None
+    """What ``zoo import`` recorded for the entry's cached file (source, hash, mean), if any.
 
-
-def _imported_hash(manifest: Manifest) -> tuple[str, int] | None:
+    Raises:
+        ZooError: The record exists but is not a JSON object.
+    """
     record = _cache_dir(manifest) / IMPORTED
     if not record.is_file():
         return None
     try:
         data = json.loads(record.read_text())
-        sha, size = str(data["sha256"]).strip().lower(), int(data["size"])
-        if not re.fullmatch(r"[0-9a-f]{64}", sha):
-            raise ValueError(f"sha256 {data['sha256']!r} is not 64 hex digits")
-        return sha, size
+    except ValueError as e:
+        data, problem = None, e
+    else:
+        problem = f"holds a {type(data).__name__}, not an object"
+    if not isinstance(data, dict):
+        raise ZooError(_bad_record(manifest, record, problem))
+    return data
+
+
+def _bad_record(manifest: Manifest, record: Path, problem: object) -> str:
+    return (
+        f"zoo entry {manifest.name!r}: its import record {record} is unreadable ({problem}); "
+        "import the file again (python -m ttczoo zoo import ...)"
+    )
+
+
+def _imported_hash(manifest: Manifest) -> tuple[str, int] | None:
+    data = import_record(manifest)
+    if data is None:
+        return None
+    record = _cache_dir(manifest) / IMPORTED
+    try:
+        sha, size = normal_sha256(data["sha256"]), int(data["size"])
     except (ValueError, KeyError, TypeError) as e:
+        raise ZooError(_bad_record(manifest, record, repr(e))) from e
+    if sha is None:
         raise ZooError(
-            f"zoo entry {manifest.name!r}: its import record {record} is unreadable ({e}); "
-            f"import the file again (python -m ttczoo zoo import ...)"
-        ) from e
+            _bad_record(manifest, record, f"sha256 {data['sha256']!r} is not 64 hex digits")
+        )
+    return sha, size
 
 
 def entry_file(name: str | Manifest, *, download: bool = True, progress: bool = True) -> Path:

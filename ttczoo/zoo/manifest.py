@@ -32,6 +32,7 @@ from typing import Any
 import yaml
 
 from ttczoo.zoo.errors import ZooError
+from ttczoo.zoo.store import normal_sha256
 
 __all__ = [
     "FORMAT_VERSION",
@@ -56,7 +57,6 @@ KIND_MODEL_FIELDS = {
 _INPUT_REQUIRED = ("image_size", "channels", "mean", "std")
 _FILE_REQUIRED = ("sha256", "format")
 _METRICS_REQUIRED = ("benchmark", "split", "samples", "mae_s")
-_SHA256_RE = re.compile(r"[0-9a-f]{64}")
 #: An entry name: it names the manifest file and the cache folder, so no path characters.
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
 #: Metrics that are a number or null (a run whose MAE is NaN publishes null).
@@ -173,7 +173,7 @@ def validate(data: Any, source: Path | str | None = None) -> dict[str, Any]:
     if not file["sha256"] and "import" not in file:
         raise ZooError(f"{where}: field 'file.sha256' is empty (only imported entries may omit it)")
     sha = file["sha256"]
-    if sha and not (isinstance(sha, str) and _SHA256_RE.fullmatch(sha.strip().lower())):
+    if sha and normal_sha256(sha) is None:
         raise ZooError(f"{where}: 'file.sha256' must be a sha256 (64 hex digits), got {sha!r}")
     size = file.get("size")
     if size is not None and (not isinstance(size, int) or isinstance(size, bool) or size < 0):

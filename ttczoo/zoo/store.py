@@ -58,10 +58,18 @@ def is_offline() -> bool:
     return os.environ.get("TTCZOO_OFFLINE", "").strip().lower() in _TRUE
 
 
+def normal_sha256(value: object) -> str | None:
+    """``value`` as a lower-case sha256 hex digest, or None when it is not one."""
+    if not isinstance(value, str):
+        return None
+    digest = value.strip().lower()
+    return digest if _SHA256_RE.fullmatch(digest) else None
+
+
 def _expected_sha256(sha256: str, entry: str) -> str:
     """The expected digest in lower case; a malformed one is a manifest bug, said up front."""
-    value = str(sha256).strip().lower()
-    if not _SHA256_RE.fullmatch(value):
+    value = normal_sha256(sha256)
+    if value is None:
         raise ZooError(
             f"zoo entry {entry}: {sha256!r} is not a sha256 (64 hex digits); fix the manifest"
         )
