@@ -49,12 +49,15 @@ def peak_rss(args: list[str]) -> tuple[int, float]:
 
 
 def write_recording(path: Path, frames: int, width: int, height: int, points: int, version: str):
-    """A raw recording of ``frames`` distinct-looking frames (noise + a moving bar)."""
+    """A raw recording of ``frames`` distinct frames (noise shifted by 7 px a frame).
+
+    The right images repeat the left ones and every frame has the same cloud: what is measured
+    is the reader's memory, which does not depend on the pixel values.
+    """
     rng = np.random.default_rng(0)
     base = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
-    lefts = [np.roll(base, 7 * k, axis=1) for k in range(frames)]  # views would share memory
+    lefts = [np.roll(base, 7 * k, axis=1) for k in range(frames)]
     cloud = np.c_[rng.uniform(0.5, 20, (points, 3)), rng.integers(0, 16, (points, 1))]
-    # The same image and cloud objects repeated would write the same bytes: fine for memory.
     write_raw_mat(path, lefts, lefts, [cloud] * frames, version=version)
 
 
