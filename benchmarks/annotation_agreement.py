@@ -26,10 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from ttczoo.annotate.annotate import annotate_folder
-from ttczoo.annotate.calibration import load_calibration
+from ttczoo.data.calibration import load_calibration
 from ttczoo.data.recordings import Recording
-from ttczoo.data.world import SyntheticWorld
-from ttczoo.data.world_raw import (
+from ttczoo.world.raw import (
     BOXES,
     CALIBRATION,
     DISAGREEMENT_CAUSES,
@@ -40,6 +39,7 @@ from ttczoo.data.world_raw import (
     world_calibration,
     write_world_raw,
 )
+from ttczoo.world.synthetic import SyntheticWorld
 
 
 def _labels(out: Path) -> tuple[list[np.ndarray], list[np.ndarray]]:

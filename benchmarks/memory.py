@@ -76,6 +76,7 @@ def child(args: argparse.Namespace) -> None:
     import torch
 
     from ttczoo.data.datamodule import ClipDataModule
+    from ttczoo.data.sources import Recordings
     from ttczoo.module import TTCModule
 
     workers = args.workers[0]
@@ -83,9 +84,8 @@ def child(args: argparse.Namespace) -> None:
     sampler = AnonSampler()
     sampler.start()
     data = ClipDataModule(
-        recordings=args.root,
+        Recordings(args.root),
         num_frames=6,
-        image_size=args.image_size,
         batch_size=32,
         num_workers=workers,
         window_step=args.window_step,
@@ -94,11 +94,10 @@ def child(args: argparse.Namespace) -> None:
     data.setup("fit")
     model = TTCModule(
         backbone="resnet8",
-        backbone_args={"in_channels": 3},
+        backbone_args={"in_channels": 3, "image_size": args.image_size},
         fuser="pool",
         head_args={"hidden_features": 64},
         num_frames=6,
-        image_size=args.image_size,
         target_mean=data.target_mean,
     )
     trainer = L.Trainer(
@@ -116,7 +115,7 @@ def child(args: argparse.Namespace) -> None:
     seconds = time.perf_counter() - start
     sampler.running = False
     sampler.join()
-    frames = sum(r.num_frames * len(r.cameras) for r in data._open())
+    frames = sum(r.num_frames * len(r.cameras) for r in data.source.recordings())
     pixels = frames * args.image_size**2 * 3
     print(
         json.dumps(
@@ -147,7 +146,7 @@ def main() -> None:
         child(args)
         return
     from ttczoo.data.recordings import find_recordings
-    from ttczoo.data.world import SyntheticWorld
+    from ttczoo.world.synthetic import SyntheticWorld
 
     world = SyntheticWorld(
         seed=11,

@@ -4,9 +4,9 @@
 
 Backbones run at their paper input size (224 px; DroNet's ResNet-8 gray at 200 px) for the
 paper's frame counts (1, 4 and 6 frames for the frame-wise 2D nets, 4 for I3D) on normalised
-float clips; a prefix family (``timm/<model_name>``) appears by its example (``timm/resnet18``).
-Whole models are TTCNets built with ``ttczoo.create_model`` from each config's ``model`` and
-``data`` sections (the five paper configs and the framework's other fusers by default), fed uint8
+float clips; the ``timm`` backbone is measured with its default ``model_name`` (resnet18).
+Whole models are TTCNets built with ``ttczoo.create_model`` from each config's ``model``
+section (the five paper configs and the framework's other fusers by default), fed uint8
 clips at their input size, normalisation included.
 
 GFLOPs = FLOPs / 1e9 per clip, counted by ``torch.utils.flop_counter.FlopCounterMode`` (a
@@ -34,7 +34,7 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 import ttczoo
-from ttczoo.registry import BACKBONES
+from ttczoo.models.parts import BACKBONES
 
 REPO = Path(__file__).resolve().parents[1]
 # The paper's results in its order (DESIGN.md §1), then the framework's other temporal fusers.
@@ -119,7 +119,7 @@ def describe_input(spec, dtype: str) -> str:
 
 def backbone_rows(args: argparse.Namespace) -> list[Row]:
     rows = []
-    for name in BACKBONES.names(examples=True):
+    for name in BACKBONES.names():
         kwargs = {"image_size": 224, **PAPER_INPUT.get(name, {})}
         backbone = BACKBONES.build(name, **kwargs).eval()
         spec = backbone.input_spec
@@ -134,15 +134,14 @@ def backbone_rows(args: argparse.Namespace) -> list[Row]:
 
 
 def net_from_config(path: Path) -> tuple[ttczoo.TTCNet, dict]:
-    """The TTCNet a config trains, built from its model and data sections (random weights)."""
+    """The TTCNet a config trains, built from its model section (random weights)."""
     config = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-    model, data = config["model"], config.get("data") or {}
+    model = config["model"]
     net = ttczoo.create_model(
         model.get("backbone", "resnet8"),
         model.get("fuser", "concat"),
         model.get("head", "regression"),
-        num_frames=data.get("num_frames", model.get("num_frames", 6)),
-        image_size=data.get("image_size", model.get("image_size")),
+        num_frames=model.get("num_frames", 6),
         backbone_args=model.get("backbone_args"),
         fuser_args=model.get("fuser_args"),
         head_args=model.get("head_args"),

@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from ttczoo.data.datamodule import ClipDataModule
-from ttczoo.data.world import SyntheticWorld
+from ttczoo.data.sources import H5Windows
+from ttczoo.world.synthetic import SyntheticWorld
 
 
 def windows_per_second(data: ClipDataModule, seconds: float) -> float:
@@ -43,7 +44,7 @@ def write_h5_from(data: ClipDataModule, path: Path, max_windows: int) -> Path:
 
     windows = data.windows("train")
     picked = np.linspace(0, len(windows) - 1, min(max_windows, len(windows))).astype(int)
-    recordings = data._open()
+    recordings = data.source.recordings()
     first = recordings[0]
     shape = (len(picked), windows.num_frames, first.height, first.width, 3)
     with h5py.File(path, "w") as f:
@@ -62,12 +63,11 @@ def h5_rates(path: Path, args: argparse.Namespace) -> dict[int, float]:
     rates = {}
     for workers in (0, 2):
         data = ClipDataModule(
-            h5_files={"train": str(path)},
+            H5Windows(files={"train": str(path)}, val_fraction=0.0),
             num_frames=args.num_frames,
             image_size=args.image_size,
             batch_size=args.batch_size,
             num_workers=workers,
-            val_fraction=0.0,
         )
         rates[workers] = windows_per_second(data, args.seconds)
     return rates
@@ -91,7 +91,7 @@ def main() -> None:
     rates = {}
     for workers in (0, 2):
         data = ClipDataModule(
-            world=world,
+            world,
             num_frames=args.num_frames,
             image_size=args.image_size,
             batch_size=args.batch_size,
@@ -107,9 +107,8 @@ def main() -> None:
             path = write_h5_from(data, Path(tmp) / "world.h5", args.h5_windows)
             size = path.stat().st_size / 2**20
             h5_rate = h5_rates(path, args)
-            count = len(
-                ClipDataModule(h5_files={"train": str(path)}, val_fraction=0).windows("train")
-            )
+            source = H5Windows(files={"train": str(path)}, val_fraction=0.0)
+            count = len(ClipDataModule(source, num_frames=args.num_frames).windows("train"))
             h5_note = f"{count} windows from the world, {size:.0f} MiB"
     print(
         f"windows/s of the training loader ({args.num_frames} frames, {args.image_size} px, "

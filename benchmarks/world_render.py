@@ -18,7 +18,7 @@ import time
 import cv2
 import numpy as np
 
-from ttczoo.data.world import SyntheticWorld
+from ttczoo.world.synthetic import SyntheticWorld
 
 
 def ttc_targets(labels: np.ndarray, fps: float, horizon_s: float, num_frames: int) -> np.ndarray:

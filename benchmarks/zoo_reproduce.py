@@ -3,7 +3,8 @@
     python benchmarks/zoo_reproduce.py [NAME ...] [--batch-size 64] [--num-workers 2]
 
 For every entry (default: all ``ttcnet`` entries with metrics on a named benchmark) this runs
-what a user runs, ``python -m ttczoo test --model.zoo NAME --data.benchmark BENCH``, in this
+what a user runs, ``python -m ttczoo test --config zoo:NAME --data.source Benchmark
+--data.source.name BENCH``, in this
 process, and prints the manifest's MAE beside the reproduced one (they must agree within
 0.001 s), with the per-bucket MAE and, for heads with a variance, the interval coverage.
 The benchmark's world is generated into the cache on first use.
@@ -24,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 import ttczoo.zoo
-from ttczoo.cli import run_training
-from ttczoo.data.benchmark import BENCHMARKS
+from ttczoo.cli.train import run_training
+from ttczoo.world.benchmark import BENCHMARKS
 
 
 def _entries(names: list[str]) -> list:
@@ -43,10 +44,12 @@ def _entries(names: list[str]) -> list:
 def _zoo_args(m, args) -> list[str]:
     """What a user types to evaluate entry ``m`` on its benchmark (quiet)."""
     return [
-        "--model.zoo",
-        m.name,
-        "--data.benchmark",
-        m.metrics["benchmark"].split("@")[0],
+        "--config",
+        f"zoo:{m.name}",
+        "--data.source",
+        "Benchmark",
+        "--data.source.name",
+        m.metrics["benchmark"],
         "--data.batch_size",
         str(args.batch_size),
         "--data.num_workers",

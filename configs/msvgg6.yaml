@@ -17,6 +17,7 @@ trainer:
 model:
   backbone: vgg16
   backbone_args:
+    image_size: 224
     pretrained: null
   fuser: concat
   fuser_args:
@@ -25,19 +26,20 @@ model:
   head_args:
     hidden_features: 2048
     dropout: 0.5
+  num_frames: 6
   optimizer:
     class_path: torch.optim.SGD
     init_args:
       lr: 0.001
 data:
-  world:
-    seed: 0
-    num_recordings: 120
-    duration_s: 30.0
-    image_size: 224
-    stereo: true
-  num_frames: 6
-  image_size: 224
+  source:
+    class_path: SyntheticWorld
+    init_args:
+      seed: 0
+      num_recordings: 120
+      duration_s: 30.0
+      image_size: 224
+      stereo: true
   batch_size: 24
   num_workers: 4
   flip_p: 0.5

@@ -15,6 +15,7 @@ trainer:
 model:
   backbone: resnet8
   backbone_args:
+    image_size: 64
     in_channels: 3
   fuser: concat
   fuser_args:
@@ -23,6 +24,7 @@ model:
   head_args:
     hidden_features: 256
     dropout: 0.5
+  num_frames: 6
   optimizer:
     class_path: torch.optim.AdamW
     init_args:
@@ -36,14 +38,14 @@ data:
   # Many short recordings: the model generalises from the number of distinct hallways and
   # near collisions (40 x 30 s overfitted; 100 x 20 s, 8 epochs: 0.76x the constant baseline;
   # 160 x 20 s, 10 epochs: 0.62x on world version 1, 0.64x on version 2).
-  world:
-    seed: 0
-    num_recordings: 160
-    duration_s: 20.0
-    image_size: 64
-    stereo: true
-  num_frames: 6
-  image_size: 64
+  source:
+    class_path: SyntheticWorld
+    init_args:
+      seed: 0
+      num_recordings: 160
+      duration_s: 20.0
+      image_size: 64
+      stereo: true
   batch_size: 32
   num_workers: 2
   flip_p: 0.5

@@ -4,7 +4,7 @@
 # LSTM (hidden 256) runs oldest to newest; its last hidden state feeds the regression head.
 # SGD lr 0.001, batch 24, 224 px, ImageNet normalisation (done by the backbone), flips, stereo.
 # ImageNet weights: model.backbone_args.pretrained = a local torchvision resnet18 state dict.
-# Other window lengths: --data.num_frames K (linked into the model).
+# Other window lengths: --model.num_frames K (the data follows).
 seed_everything: 0
 trainer:
   max_epochs: 30
@@ -20,6 +20,7 @@ trainer:
 model:
   backbone: resnet18
   backbone_args:
+    image_size: 224
     pretrained: null
   fuser: lstm
   fuser_args:
@@ -30,21 +31,22 @@ model:
   head_args:
     hidden_features: 2048
     dropout: 0.5
+  num_frames: 6
   optimizer:
     class_path: torch.optim.SGD
     init_args:
       lr: 0.001
 data:
   # The synthetic world at 224 px by default (shared by every paper config, generated once into
-  # $TTCZOO_HOME); for the real dataset: --data.world null --data.recordings /path/to/recordings
-  world:
-    seed: 0
-    num_recordings: 120
-    duration_s: 30.0
-    image_size: 224
-    stereo: true
-  num_frames: 6
-  image_size: 224
+  # $TTCZOO_HOME); for the real dataset: --data.source Recordings --data.source.path /path/to/recordings
+  source:
+    class_path: SyntheticWorld
+    init_args:
+      seed: 0
+      num_recordings: 120
+      duration_s: 30.0
+      image_size: 224
+      stereo: true
   batch_size: 24
   num_workers: 4
   flip_p: 0.5

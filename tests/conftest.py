@@ -11,6 +11,27 @@ import pytest
 os.environ.setdefault("WANDB_MODE", "disabled")
 os.environ.setdefault("WANDB_SILENT", "true")
 
+#: The smallest net the training CLI takes: ResNet-8 (RGB) at 16 px over 3 frames, a tiny head.
+TINY_MODEL_ARGS = [
+    "--model.backbone",
+    "resnet8",
+    "--model.backbone_args",
+    "{in_channels: 3, image_size: 16}",
+    "--model.head_args",
+    "{hidden_features: 8}",
+    "--model.num_frames",
+    "3",
+]
+#: Training on the CPU without a progress bar or a model summary (the loggers are the test's).
+QUIET_TRAINER_ARGS = [
+    "--trainer.accelerator",
+    "cpu",
+    "--trainer.enable_progress_bar",
+    "false",
+    "--trainer.enable_model_summary",
+    "false",
+]
+
 
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path_factory, monkeypatch):

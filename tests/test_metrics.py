@@ -1,10 +1,12 @@
+"""ttczoo/metrics.py: MAE by horizon bucket (the paper's Table III), exact under DDP."""
+
 import math
 
 import numpy as np
 import pytest
 import torch
 
-from ttczoo.metrics import HorizonMAE, format_bucket_table
+from ttczoo.metrics import HorizonMAE, format_bucket_table, whole_second_edges
 
 
 def test_overall_and_bucket_mae_match_a_hand_computation():
@@ -66,3 +68,10 @@ def test_table_lists_every_bucket_and_the_baseline():
 def test_bad_edges_fail():
     with pytest.raises(ValueError):
         HorizonMAE(edges=[0, 2, 1])
+
+
+def test_whole_second_edges_follow_the_horizon():
+    assert whole_second_edges(6.0) == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]  # the paper's
+    assert whole_second_edges(5.0)[-1] == 5.0
+    assert whole_second_edges(2.5) == [0.0, 1.0, 2.0, 3.0]  # the last bucket holds the horizon
+    assert list(HorizonMAE(whole_second_edges(6.0)).edges) == list(HorizonMAE().edges)

@@ -1,12 +1,21 @@
-"""TTCModule with every registered head: a real fit/test loop on tiny recordings."""
+"""TTCModule (ttczoo/module.py): a real fit/test loop with every head on tiny recordings, the
+target mean (from the data at setup, from weights, or given), ``init_weights`` and checkpoints."""
+
+import inspect
 
 import lightning as L
 import pytest
 import torch
+from safetensors.torch import load_file, save_file
 
+import ttczoo.zoo
 from ttczoo.data.datamodule import ClipDataModule
+from ttczoo.data.sources import Recordings
+from ttczoo.models import create_model
+from ttczoo.models.parts import HEADS
 from ttczoo.module import TTCModule
-from ttczoo.registry import HEADS
+
+ZOO_ENTRY = "resnet8_concat6.synth"  # shipped, target mean 2.723508
 
 
 def _trainer(**kwargs):
@@ -20,23 +29,32 @@ def _trainer(**kwargs):
     )
 
 
+def _tiny(head: str = "regression", **kwargs) -> TTCModule:
+    """A one-frame ResNet-8 (RGB, 16 px) + pool module."""
+    args = {
+        "backbone_args": {"in_channels": 3, "image_size": 16},
+        "num_frames": 1,
+        "head_args": {"hidden_features": 4},
+        **kwargs,
+    }
+    return TTCModule(backbone="resnet8", fuser="pool", head=head, **args)
+
+
 @pytest.mark.parametrize("head", HEADS.names())
 def test_every_head_trains_and_tests(head, tiny_recordings, capsys):
-    data = ClipDataModule(
-        recordings=str(tiny_recordings), num_frames=3, image_size=16, batch_size=8
-    )
+    data = ClipDataModule(Recordings(str(tiny_recordings)), num_frames=3, batch_size=8)
     model = TTCModule(
         backbone="resnet8",
-        backbone_args={"in_channels": 3},
+        backbone_args={"in_channels": 3, "image_size": 16},
         fuser="pool",
         head=head,
         head_args={"hidden_features": 8},
         num_frames=3,
-        image_size=16,
-        target_mean=data.target_mean,
     )
     trainer = _trainer(max_steps=2, limit_val_batches=1, limit_test_batches=2)
     trainer.fit(model, datamodule=data)
+    # No target_mean given and no weights: the training data's, read at setup.
+    assert model.target_mean == pytest.approx(data.target_mean) and data.target_mean > 0
     results = trainer.test(model, datamodule=data, verbose=False)[0]
     assert results["test/mae"] >= 0 and "test/baseline_mae" in results
     out = capsys.readouterr().out
@@ -46,33 +64,102 @@ def test_every_head_trains_and_tests(head, tiny_recordings, capsys):
         assert "interval covers" in out
 
 
-def test_target_mean_is_subtracted_for_the_loss_and_stored_in_the_checkpoint(tmp_path):
-    model = TTCModule(
-        backbone="resnet8",
-        fuser="pool",
-        head="regression",
-        head_args={"hidden_features": 4},
-        num_frames=2,
-        image_size=16,
-        target_mean=2.5,
-    )
+def test_a_given_target_mean_wins_over_the_data(tiny_recordings):
+    data = ClipDataModule(Recordings(str(tiny_recordings)), num_frames=1, batch_size=8)
+    model = _tiny(target_mean=2.5)
+    _trainer(max_steps=1, limit_val_batches=0).fit(model, datamodule=data)
+    assert model.target_mean == pytest.approx(2.5) != pytest.approx(data.target_mean)
+
+
+def test_target_mean_is_added_back_and_stored_in_the_checkpoint(tmp_path):
+    model = _tiny(num_frames=2, target_mean=2.5)
     clip = torch.randint(0, 255, (3, 2, 3, 16, 16), dtype=torch.uint8)
     model.eval()
     raw = model.net.head.seconds(model.net(clip))
     torch.testing.assert_close(model(clip), (raw + 2.5).clamp(0, 6))
-    trainer = _trainer(max_steps=0)
-    trainer.strategy.connect(model)
-    path = tmp_path / "m.ckpt"
-    trainer.save_checkpoint(path)
+    path = _save_checkpoint(model, tmp_path / "m.ckpt")
     restored = TTCModule.load_from_checkpoint(path)
     assert restored.target_mean == pytest.approx(2.5)
     assert restored.hparams.backbone == "resnet8"
+    assert restored.hparams.backbone_args == {"in_channels": 3, "image_size": 16}
 
 
-def _tiny(head: str = "regression", **kwargs) -> TTCModule:
-    """A one-frame ResNet-8 + pool module at 16 px."""
-    args = {"num_frames": 1, "image_size": 16, "head_args": {"hidden_features": 4}, **kwargs}
-    return TTCModule(backbone="resnet8", fuser="pool", head=head, **args)
+def _save_checkpoint(model: TTCModule, path):
+    trainer = _trainer(max_steps=0)
+    trainer.strategy.connect(model)
+    trainer.save_checkpoint(path)
+    return path
+
+
+def test_a_checkpoint_records_the_actual_target_mean_and_no_init_weights(tmp_path):
+    """The weights are in the checkpoint: rebuilding it needs neither their file nor the data."""
+    source = _tiny()
+    source.net.set_target_mean(1.75)
+    weights = tmp_path / "net.pt"
+    torch.save(source.net.state_dict(), weights)
+    model = _tiny(init_weights=str(weights))  # target_mean=None: the file's
+    assert model.hparams.target_mean is None and model.hparams.init_weights == str(weights)
+    path = _save_checkpoint(model, tmp_path / "m.ckpt")
+    weights.unlink()  # the checkpoint must not need it
+    hparams = torch.load(path, map_location="cpu", weights_only=False)["hyper_parameters"]
+    assert hparams["init_weights"] is None
+    assert hparams["target_mean"] == pytest.approx(1.75)
+    restored = TTCModule.load_from_checkpoint(path)
+    assert restored.target_mean == pytest.approx(1.75)
+    for key, value in source.net.state_dict().items():
+        torch.testing.assert_close(restored.net.state_dict()[key], value)
+
+
+def test_init_weights_from_a_file_bring_their_target_mean_unless_one_is_given(tmp_path):
+    source = _tiny("bins")
+    source.net.set_target_mean(3.25)
+    path = tmp_path / "net.safetensors"
+    save_file(source.net.state_dict(), path)
+    loaded = _tiny("bins", init_weights=str(path))
+    assert loaded.target_mean == pytest.approx(3.25)
+    assert loaded.net.head.target_mean.item() == pytest.approx(3.25)  # the head's own copy too
+    for key, value in source.net.state_dict().items():
+        torch.testing.assert_close(loaded.net.state_dict()[key], value)
+    given = _tiny("bins", init_weights=str(path), target_mean=1.0)
+    assert given.target_mean == pytest.approx(1.0) and given.net.head.target_mean.item() == 1.0
+
+
+def test_init_weights_from_a_module_checkpoint(tmp_path):
+    source = _tiny(target_mean=2.0)
+    path = _save_checkpoint(source, tmp_path / "m.ckpt")
+    loaded = _tiny(init_weights=str(path))
+    assert loaded.target_mean == pytest.approx(2.0)
+    for key, value in source.net.state_dict().items():
+        torch.testing.assert_close(loaded.net.state_dict()[key], value)
+
+
+def test_init_weights_must_fit_the_architecture(tmp_path):
+    path = tmp_path / "other.pt"
+    torch.save(_tiny(head_args={"hidden_features": 8}).net.state_dict(), path)
+    with pytest.raises(ValueError, match="does not fit this TTCNet: shape mismatch: 'head"):
+        _tiny(init_weights=str(path))
+    with pytest.raises(FileNotFoundError, match="weights not found"):
+        _tiny(init_weights=str(tmp_path / "missing.pt"))
+
+
+def test_a_zoo_entry_as_init_weights():
+    """What ``--config zoo:NAME`` builds: the entry's model section, weights and mean."""
+    config = ttczoo.zoo.entry_config(ZOO_ENTRY)["model"]
+    assert config["init_weights"] == f"zoo:{ZOO_ENTRY}"
+    model = TTCModule(**config)
+    assert model.target_mean == pytest.approx(2.723508)
+    assert model.net.num_frames == 6 and model.net.input_spec.image_size == (64, 64)
+    weights = load_file(ttczoo.zoo.entry_file(ttczoo.zoo.info(ZOO_ENTRY)))
+    for key, value in weights.items():
+        torch.testing.assert_close(model.net.state_dict()[key], value)
+
+
+def test_the_image_size_is_the_backbones_and_the_module_has_no_zoo_shortcut():
+    params = inspect.signature(TTCModule).parameters
+    assert "image_size" not in params and "zoo" not in params
+    assert not hasattr(TTCModule, "from_zoo")
+    model = _tiny(backbone_args={"in_channels": 3, "image_size": 24})
+    assert model.net.input_spec.image_size == (24, 24)
 
 
 def test_predictions_are_clamped_to_the_horizon():
@@ -82,9 +169,6 @@ def test_predictions_are_clamped_to_the_horizon():
 
 
 def test_bins_cover_the_wired_horizon_and_buckets_follow_it():
-    from ttczoo.models import create_model
-    from ttczoo.registry import HEADS
-
     head = HEADS.build("bins", 4)
     assert head.num_bins == 60 and head.num_bins * head.bin_width_s == pytest.approx(6.0)
     module = _tiny("bins", horizon_s=8.0, target_mean=4.0)
@@ -94,5 +178,5 @@ def test_bins_cover_the_wired_horizon_and_buckets_follow_it():
     logits[0, -1] = 30.0  # all mass on the last bin: the horizon, not 6 s
     assert module.seconds(logits).item() == pytest.approx(8.0, abs=1e-3)
     assert module.bucket_edges == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
-    with pytest.raises(TypeError, match="'horizon_s' that is wired"):
+    with pytest.raises(TypeError, match="'horizon_s' are wired from the other parts"):
         create_model("resnet8", "pool", "bins", num_frames=1, head_args={"horizon_s": 3.0})

@@ -1,4 +1,5 @@
-"""Registry: registration, look-up errors, keyword checking and entry-point plugins."""
+"""ttczoo/registry.py: the generic Registry (registration, look-up errors, keyword checking,
+wired values) and entry-point plugins; the part registries' built-in entries."""
 
 from __future__ import annotations
 
@@ -7,8 +8,10 @@ import inspect
 
 import pytest
 
+import ttczoo.models
 from ttczoo import registry
-from ttczoo.registry import BACKBONES, FUSERS, HEADS, Registry, UnknownPartError
+from ttczoo.models.parts import BACKBONES, FUSERS, HEADS
+from ttczoo.registry import Registry, UnknownPartError
 
 
 @pytest.fixture
@@ -77,8 +80,30 @@ def test_accepted_excludes_wired_positionals(reg: Registry) -> None:
     assert reg.accepted_kwargs("TinyNet") == ["in_channels", "width"]
     with pytest.raises(TypeError, match="'depth'; accepted: width$"):
         reg.build("TinyNet", 3, depth=2)
-    with pytest.raises(TypeError, match="'in_channels' that are wired"):
+    with pytest.raises(TypeError) as info:
         reg.build("TinyNet", 3, in_channels=4)
+    assert str(info.value) == (
+        "backbone 'TinyNet': 'in_channels' are wired from the other parts (and the data); "
+        "leave them out of its arguments"
+    )
+
+
+def test_wired_keywords_reach_only_the_factories_that_name_them(reg: Registry) -> None:
+    @reg.register("centred")
+    def centred(in_features: int, *, target_mean: float = 0.0, width: int = 1):
+        return (in_features, target_mean, width)
+
+    wired = {"target_mean": 2.5, "horizon_s": 8.0}  # no factory here takes horizon_s
+    assert reg.build("centred", 4, _wired=wired, width=2) == (4, 2.5, 2)
+    assert reg.build("TinyNet", 3, _wired=wired).in_channels == 3  # takes neither
+    with pytest.raises(TypeError, match="'target_mean' are wired from the other parts"):
+        reg.build("centred", 4, _wired=wired, target_mean=1.0)
+    # A wired keyword is not the user's to give, so it is not offered either.
+    with pytest.raises(TypeError, match="'depth'; accepted: width$"):
+        reg.build("centred", 4, _wired=wired, depth=1)
+    # Only named keywords count: a **kwargs factory gets none of the wired ones.
+    reg.register("loose")(lambda **kwargs: kwargs)
+    assert reg.build("loose", _wired=wired, width=3) == {"width": 3}
 
 
 def test_var_kwargs_factory_accepts_anything(reg: Registry) -> None:
@@ -90,7 +115,15 @@ def test_var_kwargs_factory_accepts_anything(reg: Registry) -> None:
 
 
 def test_builtin_parts_are_registered() -> None:
-    assert {"vgg16", "resnet8"} <= set(BACKBONES.names())
+    # The part registries live with the models; ttczoo.registry is generic.
+    assert (ttczoo.models.BACKBONES, ttczoo.models.FUSERS, ttczoo.models.HEADS) == (
+        BACKBONES,
+        FUSERS,
+        HEADS,
+    )
+    assert not hasattr(registry, "BACKBONES")
+    assert {"vgg16", "resnet8", "timm"} <= set(BACKBONES.names())
+    assert "timm/resnet18" not in BACKBONES  # one timm backbone, the model is its model_name
     assert {"concat", "pool"} <= set(FUSERS.names())
     assert "regression" in HEADS
     assert BACKBONES.accepted_kwargs("vgg16") == ["image_size", "pretrained"]
@@ -107,7 +140,7 @@ BUILTIN_DEFAULTS = {
         "resnet34": {"image_size": 224, "pretrained": None},
         "resnet50": {"image_size": 224, "pretrained": None},
         "resnet8": {"in_channels": 1, "image_size": 200, "pretrained": None},
-        "timm/resnet18": {"image_size": None, "pretrained": None},
+        "timm": {"model_name": "resnet18", "image_size": None, "pretrained": None},
         "vgg16": {"image_size": 224, "pretrained": None},
     },
     "fuser": {
@@ -133,7 +166,7 @@ BUILTIN_DEFAULTS = {
 @pytest.mark.parametrize("registry", [BACKBONES, FUSERS, HEADS], ids=lambda r: r.kind)
 def test_builtin_parts_keep_their_keywords_and_defaults(registry: Registry) -> None:
     expected = BUILTIN_DEFAULTS[registry.kind]
-    assert set(expected) <= set(registry.names(examples=True))  # plugins may add more
+    assert set(expected) <= set(registry.names())  # plugins may add more
     for name, defaults in expected.items():
         part = registry.get(name)
         assert registry.accepted_kwargs(name) == list(defaults), name
@@ -157,23 +190,6 @@ def test_class_signature_is_its_init_less_self(reg: Registry) -> None:
     assert reg.build("narrow", 3, width=2).args == (3, 2)
     with pytest.raises(TypeError, match="'self'; accepted: width$"):
         reg.build("wide", 3, self=1)
-
-
-def test_prefix_family_of_a_class(reg: Registry) -> None:
-    @reg.register_prefix("cls/")
-    class Family:
-        """Every member of the family."""
-
-        kind = "family"
-
-        def __init__(self, model_name: str, size: int = 1, **extra: int) -> None:
-            self.args = (model_name, size, extra)
-
-    bound = reg.get("cls/small")
-    assert (bound.__name__, bound.__doc__) == ("Family", "Every member of the family.")
-    assert not hasattr(bound, "kind")  # the class's attributes stay on the class
-    assert reg.accepted_kwargs("cls/small") == ["size"]
-    assert reg.build("cls/small", size=2, depth=3).args == ("small", 2, {"depth": 3})
 
 
 class _FakeEntryPoint:
@@ -218,80 +234,3 @@ def test_plugins_load_once_and_a_broken_one_only_warns(
     registry.load_plugins()
     assert calls == ["good", "broken"]  # loaded once, however often the registry is asked
     assert groups == ["ttczoo.plugins"]
-
-
-# --- prefix families -------------------------------------------------------------------------
-
-
-@pytest.fixture
-def family(reg: Registry) -> Registry:
-    """``zoo/<model_name>`` over three known models, plus an exact name under the prefix."""
-    known = ("alpha", "beta", "gamma_small")
-
-    @reg.register_prefix("zoo/", exists=known.__contains__, choices=lambda: known, example="beta")
-    def zoo(model_name: str, *, width: int = 8, **extra):
-        return (model_name, width, extra)
-
-    @reg.register("zoo/special")
-    def special():
-        return "special"
-
-    return reg
-
-
-def test_prefix_binds_the_rest_of_the_name(family: Registry) -> None:
-    assert family.get("zoo/alpha")() == ("alpha", 8, {})
-    assert family.build("zoo/gamma_small", width=2, depth=3) == ("gamma_small", 2, {"depth": 3})
-    assert family.accepted_kwargs("zoo/beta") == ["width"]
-    assert family.get("zoo/beta").__name__ == "zoo"
-    assert family.get("zoo/special")() == "special"  # an exact name wins over the prefix
-
-
-def test_prefix_names_and_membership(family: Registry) -> None:
-    assert family.names() == ["TinyNet", "vgg16", "zoo/<model_name>", "zoo/special"]
-    assert family.names(examples=True) == ["TinyNet", "vgg16", "zoo/beta", "zoo/special"]
-    assert "zoo/alpha" in family and "zoo/special" in family
-    assert "zoo/delta" not in family and "zoo/" not in family and 3 not in family
-    assert "zoo/<model_name>" in repr(family)
-
-
-def test_prefix_unknown_member_suggests_close_ones(family: Registry) -> None:
-    message = str(pytest.raises(UnknownPartError, family.get, "zoo/gamma_smal").value)
-    assert message == (
-        "unknown backbone 'zoo/gamma_smal': 'gamma_smal' is not one of the 3 names "
-        "'zoo/<model_name>' takes; did you mean 'zoo/gamma_small'?"
-    )
-    message = str(pytest.raises(UnknownPartError, family.get, "zoo/zzzz").value)
-    assert message.endswith("takes, e.g. 'zoo/beta'.")
-    with pytest.raises(UnknownPartError, match="'zoo/<model_name>' needs a name after 'zoo/'"):
-        family.build("zoo/")
-    # A name outside every family lists the family among the registered names.
-    message = str(pytest.raises(UnknownPartError, family.get, "zo/alpha").value)
-    assert "zoo/<model_name>" in message
-
-
-def test_prefix_without_checks_takes_any_rest(reg: Registry) -> None:
-    @reg.register_prefix("any/")
-    def anything(name: str, /, *, scale: float = 1.0):
-        return name, scale
-
-    assert reg.build("any/x.y-z", scale=2.0) == ("x.y-z", 2.0)
-    assert "any/whatever" in reg and "any/" not in reg
-    assert reg.names(examples=True) == ["TinyNet", "vgg16"]  # no example: left out
-    with pytest.raises(TypeError, match="'depth'; accepted: scale"):
-        reg.build("any/x", depth=1)
-
-
-def test_prefix_registration_errors(family: Registry) -> None:
-    with pytest.raises(ValueError, match="prefix 'zoo/x' overlaps 'zoo/'"):
-        family.register_prefix("zoo/x")(lambda name: name)
-    with pytest.raises(ValueError, match="must not be empty"):
-        family.register_prefix("")(lambda name: name)
-    with pytest.raises(ValueError, match="first parameter must be positional"):
-        family.register_prefix("kw/")(lambda *, name: name)
-
-
-def test_timm_family_is_registered() -> None:
-    assert "timm/<model_name>" in BACKBONES.names()
-    assert "timm/resnet18" in BACKBONES.names(examples=True)
-    assert BACKBONES.accepted_kwargs("timm/resnet18") == ["image_size", "pretrained"]

@@ -4,7 +4,8 @@ Public API (imported lazily, so ``import ttczoo.models`` stays free of Lightning
 
     ttczoo.create_model("vgg16", "concat", "regression", num_frames=6)
     ttczoo.list_models()
-    ttczoo.TTCNet, ttczoo.TTCModule, ttczoo.ClipDataModule, ttczoo.SyntheticWorld
+    ttczoo.TTCNet, ttczoo.TTCModule, ttczoo.ClipDataModule
+    ttczoo.Recordings, ttczoo.Videos, ttczoo.H5Windows, ttczoo.SyntheticWorld, ttczoo.Benchmark
 """
 
 from __future__ import annotations
@@ -19,7 +20,11 @@ _EXPORTS = {
     "TTCNet": "ttczoo.models",
     "TTCModule": "ttczoo.module",
     "ClipDataModule": "ttczoo.data.datamodule",
-    "SyntheticWorld": "ttczoo.data.world",
+    "Recordings": "ttczoo.data.sources",
+    "Videos": "ttczoo.data.sources",
+    "H5Windows": "ttczoo.data.sources",
+    "SyntheticWorld": "ttczoo.world",
+    "Benchmark": "ttczoo.world",
     "HorizonMAE": "ttczoo.metrics",
 }
 

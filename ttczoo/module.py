@@ -2,6 +2,11 @@
 
 batch["clip"] uint8 (B,T,3,H,W) ──net.preprocess (on device)──► TTCNet ──► prediction
 loss = head.loss(prediction, ttc_s − target_mean);   seconds = clamp(net.seconds(pred), 0, horizon)
+
+The net's input (image size, channels, normalisation) is its backbone's; the data module serves
+windows of ``num_frames`` frames over ``horizon_s`` (the command line links both from here). The
+target mean comes from the weights (``init_weights``, a checkpoint) or, when there are none, from
+the training data at ``setup``.
 """
 
 from __future__ import annotations
@@ -17,15 +22,9 @@ from torchmetrics import MeanMetric
 
 from ttczoo.metrics import HorizonMAE, format_bucket_table, whole_second_edges
 from ttczoo.models import TTCNet, create_model
+from ttczoo.task import HORIZON_S
 
 __all__ = ["TTCModule"]
-
-
-def _init_defaults() -> dict:
-    import inspect
-
-    params = inspect.signature(TTCModule.__init__).parameters
-    return {k: p.default for k, p in params.items() if p.default is not inspect.Parameter.empty}
 
 
 class TTCModule(L.LightningModule):
@@ -33,24 +32,24 @@ class TTCModule(L.LightningModule):
 
     Args:
         backbone: registry name of the backbone (``ttczoo.list_models()``).
-        backbone_args: keyword arguments of the backbone.
+        backbone_args: keyword arguments of the backbone, its ``image_size`` and ``pretrained``
+            weights among them.
         fuser: registry name of the temporal fuser.
         fuser_args: keyword arguments of the fuser.
         head: registry name of the head.
         head_args: keyword arguments of the head.
-        num_frames: frames per window (linked from the data).
-        image_size: side of the frames the backbone sees (linked from the data).
-        target_mean: training-target mean, seconds (linked from the data; saved with the weights).
-        horizon_s: predictions are clamped to [0, horizon_s] (linked from the data).
+        num_frames: frames per window (the data serves windows of this length).
+        horizon_s: the task's horizon; predictions are clamped to [0, horizon_s] (the data's
+            targets use it).
+        target_mean: training-target mean, seconds; None: the weights' (``init_weights``, a
+            checkpoint), else the training data's, read at ``setup``.
+        init_weights: weights of the whole net to start from: a TTCNet file (safetensors or
+            state dict), a TTCModule checkpoint, or ``zoo:NAME``; the file must fit the
+            architecture exactly. Fine-tune it with ``fit`` or evaluate it with ``test``.
         bucket_edges: horizon buckets of the reported MAE, seconds (default: whole seconds up to
             the horizon).
         optimizer: optimiser factory; the paper's SGD with lr 0.001 by default.
         lr_scheduler: optional scheduler factory (stepped per epoch, monitoring val/mae).
-        zoo: start from zoo entry ``zoo`` (``ttczoo.zoo.list()``): its architecture, target
-            mean and weights; fine-tune it with ``fit`` or evaluate it with ``validate``/
-            ``test``/``predict``. Architecture arguments left at their defaults take the
-            entry's; one that differs from it is an error. Checkpoints of the run hold the
-            resolved architecture, so they load without the zoo.
     """
 
     def __init__(
@@ -62,59 +61,33 @@ class TTCModule(L.LightningModule):
         head: str = "regression",
         head_args: dict[str, Any] | None = None,
         num_frames: int = 6,
-        image_size: int | None = None,
-        target_mean: float = 0.0,
-        horizon_s: float = 6.0,
+        horizon_s: float = HORIZON_S,
+        target_mean: float | None = None,
+        init_weights: str | None = None,
         bucket_edges: Sequence[float] | None = None,
         optimizer: OptimizerCallable = torch.optim.SGD,
         lr_scheduler: LRSchedulerCallable | None = None,
-        zoo: str | None = None,
     ) -> None:
         super().__init__()
-        zoo_entry = None
-        if zoo is not None:
-            from ttczoo.zoo.core import zoo_architecture
-
-            given = {
-                "backbone": backbone,
-                "backbone_args": backbone_args,
-                "fuser": fuser,
-                "fuser_args": fuser_args,
-                "head": head,
-                "head_args": head_args,
-                "num_frames": num_frames,
-                "image_size": image_size,
-                "horizon_s": horizon_s,
-            }
-            zoo_entry, arch = zoo_architecture(zoo, given, _DEFAULTS)
-            backbone, backbone_args = arch["backbone"], arch["backbone_args"]
-            fuser, fuser_args = arch["fuser"], arch["fuser_args"]
-            head, head_args = arch["head"], arch["head_args"]
-            num_frames, image_size = arch["num_frames"], arch["image_size"]
-            horizon_s, target_mean = arch["horizon_s"], arch["target_mean"]
-            zoo = None  # hyperparameters hold the resolved architecture; weights travel in ckpts
         self.save_hyperparameters(ignore=["optimizer", "lr_scheduler"])
-        if zoo_entry is not None:
-            # LightningCLI records its own config as hyperparameters: put the resolution there.
-            self.hparams.update({**arch, "zoo": None})
         self.net: TTCNet = create_model(
             backbone,
             fuser,
             head,
             num_frames=num_frames,
-            image_size=image_size,
             backbone_args=backbone_args,
             fuser_args=fuser_args,
             head_args=head_args,
-            target_mean=target_mean,
+            target_mean=target_mean or 0.0,
             horizon_s=horizon_s,
         )
-        self.zoo_origin = None
-        if zoo_entry is not None:
-            from ttczoo.zoo.core import load_weights_into
-
-            load_weights_into(self.net, zoo_entry)
-            self.zoo_origin = zoo_entry.name
+        # Whether the net's target mean is settled (given, or from weights) before setup.
+        self._target_mean_set = target_mean is not None
+        if init_weights is not None:
+            self.net.load_weights(init_weights)
+            if target_mean is not None:
+                self.net.set_target_mean(target_mean)  # an explicit mean wins over the file's
+            self._target_mean_set = True
         self.horizon_s = horizon_s
         if bucket_edges is None:
             bucket_edges = whole_second_edges(horizon_s)
@@ -131,17 +104,20 @@ class TTCModule(L.LightningModule):
             self.val_nll, self.test_nll = MeanMetric(), MeanMetric()
             self.val_coverage, self.test_coverage = MeanMetric(), MeanMetric()
 
-    @classmethod
-    def from_zoo(cls, name: str, **kwargs) -> TTCModule:
-        """A module holding zoo entry ``name`` (architecture, target mean, weights).
-
-        ``kwargs`` are the other constructor arguments (optimizer, bucket_edges, ...).
-        """
-        return cls(zoo=name, **kwargs)
+    def setup(self, stage: str) -> None:
+        # After prepare_data, so the data exists; a checkpoint restored after this overrides it.
+        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer else None
+        if not self._target_mean_set and datamodule is not None:
+            self.net.set_target_mean(datamodule.target_mean)
+            self._target_mean_set = True
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        if self.zoo_origin is not None:
-            checkpoint["ttczoo_zoo_origin"] = self.zoo_origin
+        # The weights are in the checkpoint: rebuilding it needs neither the file they started
+        # from nor the data's mean.
+        hparams = checkpoint.get("hyper_parameters")
+        if isinstance(hparams, dict):
+            hparams["init_weights"] = None
+            hparams["target_mean"] = self.target_mean
 
     @property
     def target_mean(self) -> float:
@@ -271,6 +247,3 @@ class TTCModule(L.LightningModule):
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "monitor": "val/mae", "interval": "epoch"},
         }
-
-
-_DEFAULTS = _init_defaults()

@@ -1,4 +1,4 @@
-format_version: 2
+format_version: 3
 name: dronet
 description: 'DroNet''s ResNet-8 with steering and collision outputs (gray 200 px frames); as a TTC backbone:
   resnet8 with pretrained: zoo:dronet'
@@ -7,6 +7,7 @@ model:
   backbone: resnet8
   backbone_args:
     in_channels: 1
+    image_size: 200
   outputs:
   - steering
   - collision_probability

@@ -1,11 +1,12 @@
-format_version: 2
+format_version: 3
 name: msvgg16_concat6.nearcollision
 description: 'The paper''s multi-stream VGG-16 (shared weights) over 6 frames, trained on the near-collision
   dataset (paper: MAE 0.753 s); import the authors'' checkpoint'
 kind: ttcnet
 model:
   backbone: vgg16
-  backbone_args: {}
+  backbone_args:
+    image_size: 224
   fuser: concat
   fuser_args: {}
   head: regression

@@ -1,4 +1,4 @@
-format_version: 2
+format_version: 3
 name: resnet8_concat6.synth
 description: 'DroNet''s ResNet-8 (RGB, from scratch) + the paper''s concat fuser over 6 frames at 64 px:
   the quickstart recipe on ttc-synth''s training split, 12 epochs, best val/mae'
@@ -7,6 +7,7 @@ model:
   backbone: resnet8
   backbone_args:
     in_channels: 3
+    image_size: 64
   fuser: concat
   fuser_args:
     reduced_channels: 16

@@ -1,4 +1,4 @@
-format_version: 2
+format_version: 3
 name: resnet8_concat6_gaussian.synth
 description: 'As resnet8_concat6.synth with the gaussian head (mean + variance, NLL): a TTC and its uncertainty;
   12 epochs on ttc-synth''s training split, best val/mae'
@@ -7,6 +7,7 @@ model:
   backbone: resnet8
   backbone_args:
     in_channels: 3
+    image_size: 64
   fuser: concat
   fuser_args:
     reduced_channels: 16

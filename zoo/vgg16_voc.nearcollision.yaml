@@ -1,11 +1,12 @@
-format_version: 2
+format_version: 3
 name: vgg16_voc.nearcollision
 description: 'VGG-16 features fine-tuned on PASCAL VOC by the authors, the paper''s stream initialisation
   (vgg16 with pretrained: zoo:vgg16_voc.nearcollision)'
 kind: backbone
 model:
   backbone: vgg16
-  backbone_args: {}
+  backbone_args:
+    image_size: 224
   parameters: 14714688
 input:
   image_size:

@@ -6,7 +6,7 @@
 # backbone), flips and stereo pairs. Meant for a GPU. Starts from ImageNet/VOC VGG-16 weights when
 # you point model.backbone_args.pretrained at a local torchvision vgg16 state dict.
 # This is the canonical copy; configs/msvgg6.yaml holds the same settings (a test keeps them equal).
-# Frame sweep (Table I): --data.num_frames K for K = 1 ... 9 (linked into the model; the concat
+# Frame sweep (Table I): --model.num_frames K for K = 1 ... 9 (the data follows; the concat
 # fuser and the head widen with K).
 seed_everything: 0
 trainer:
@@ -23,6 +23,7 @@ trainer:
 model:
   backbone: vgg16
   backbone_args:
+    image_size: 224
     pretrained: null
   fuser: concat
   fuser_args:
@@ -31,19 +32,20 @@ model:
   head_args:
     hidden_features: 2048
     dropout: 0.5
+  num_frames: 6
   optimizer:
     class_path: torch.optim.SGD
     init_args:
       lr: 0.001
 data:
-  world:
-    seed: 0
-    num_recordings: 120
-    duration_s: 30.0
-    image_size: 224
-    stereo: true
-  num_frames: 6
-  image_size: 224
+  source:
+    class_path: SyntheticWorld
+    init_args:
+      seed: 0
+      num_recordings: 120
+      duration_s: 30.0
+      image_size: 224
+      stereo: true
   batch_size: 24
   num_workers: 4
   flip_p: 0.5

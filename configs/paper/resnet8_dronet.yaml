@@ -6,7 +6,7 @@
 # To start from DroNet's published weights instead:
 # --model.backbone_args.pretrained ../shared/dronet/model_weights.h5. The world is rendered at
 # 224 px (shared with the other paper configs) and frames are resized to 200 px.
-# Frame sweep (Table I): --data.num_frames K for K = 1 ... 9 (linked into the model).
+# Frame sweep (Table I): --model.num_frames K for K = 1 ... 9 (the data follows).
 seed_everything: 0
 trainer:
   max_epochs: 30
@@ -22,6 +22,7 @@ trainer:
 model:
   backbone: resnet8
   backbone_args:
+    image_size: 200
     in_channels: 1
     pretrained: null
   fuser: concat
@@ -31,21 +32,22 @@ model:
   head_args:
     hidden_features: 2048
     dropout: 0.5
+  num_frames: 1
   optimizer:
     class_path: torch.optim.SGD
     init_args:
       lr: 0.001
 data:
   # The synthetic world at 224 px by default (shared by every paper config, generated once into
-  # $TTCZOO_HOME); for the real dataset: --data.world null --data.recordings /path/to/recordings
-  world:
-    seed: 0
-    num_recordings: 120
-    duration_s: 30.0
-    image_size: 224
-    stereo: true
-  num_frames: 1
-  image_size: 200
+  # $TTCZOO_HOME); for the real dataset: --data.source Recordings --data.source.path /path/to/recordings
+  source:
+    class_path: SyntheticWorld
+    init_args:
+      seed: 0
+      num_recordings: 120
+      duration_s: 30.0
+      image_size: 224
+      stereo: true
   batch_size: 24
   num_workers: 4
   flip_p: 0.5

@@ -4,7 +4,7 @@
 # Paper recipe: SGD lr 0.001, batch 24, 224 px, ImageNet normalisation (done by the backbone),
 # flips and stereo pairs. The paper starts from pretrained VGG-16 weights: point
 # model.backbone_args.pretrained at a local torchvision vgg16 state dict (nothing downloads).
-# Frame sweep (Table I): --data.num_frames K for K = 1 ... 9 (linked into the model).
+# Frame sweep (Table I): --model.num_frames K for K = 1 ... 9 (the data follows).
 seed_everything: 0
 trainer:
   max_epochs: 30
@@ -20,6 +20,7 @@ trainer:
 model:
   backbone: vgg16
   backbone_args:
+    image_size: 224
     pretrained: null
   fuser: concat
   fuser_args:
@@ -28,21 +29,22 @@ model:
   head_args:
     hidden_features: 2048
     dropout: 0.5
+  num_frames: 1
   optimizer:
     class_path: torch.optim.SGD
     init_args:
       lr: 0.001
 data:
   # The synthetic world at 224 px by default (shared by every paper config, generated once into
-  # $TTCZOO_HOME); for the real dataset: --data.world null --data.recordings /path/to/recordings
-  world:
-    seed: 0
-    num_recordings: 120
-    duration_s: 30.0
-    image_size: 224
-    stereo: true
-  num_frames: 1
-  image_size: 224
+  # $TTCZOO_HOME); for the real dataset: --data.source Recordings --data.source.path /path/to/recordings
+  source:
+    class_path: SyntheticWorld
+    init_args:
+      seed: 0
+      num_recordings: 120
+      duration_s: 30.0
+      image_size: 224
+      stereo: true
   batch_size: 24
   num_workers: 4
   flip_p: 0.5

@@ -14,6 +14,7 @@ trainer:
 model:
   backbone: resnet8
   backbone_args:
+    image_size: 64
     in_channels: 3
   fuser: concat
   fuser_args:
@@ -22,6 +23,7 @@ model:
   head_args:
     hidden_features: 256
     dropout: 0.5
+  num_frames: 6
   optimizer:
     class_path: torch.optim.AdamW
     init_args:
@@ -32,9 +34,9 @@ model:
     init_args:
       T_max: 12
 data:
-  benchmark: ttc-synth   # fixed world and split (ttczoo/data/benchmark.py); test scores every window
-  num_frames: 6
-  image_size: 64
+  source:               # fixed world and split (ttczoo/world/benchmark.py); test scores every window
+    class_path: Benchmark
+    init_args: {name: ttc-synth}
   batch_size: 32
   num_workers: 2
   flip_p: 0.5

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 
 import ttczoo.annotate.annotate as annotate_module
+from tests.annotate.helpers import CALIB, DIST, LABELS, H, W, raw_folder, scene
 from ttczoo.annotate import (
     AnnotationError,
-    Calibration,
     Corrections,
     annotate_folder,
     annotate_recording,
@@ -20,48 +18,6 @@ from ttczoo.annotate import (
 )
 from ttczoo.data.mat import write_raw_mat
 from ttczoo.data.recordings import Recording, is_complete_recording
-
-W, H = 100, 80
-# camera x = −y_lidar, y = −z_lidar, z = x_lidar: LIDAR x points ahead
-CALIB = Calibration(
-    np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]]),
-    np.array([[0.0, -1, 0, 0], [0, 0, -1, 0], [1, 0, 0, 0]]),
-    (W, H),
-    "test",
-)
-# the person in frame i stands DIST[i] m ahead; frame 2's cloud is empty, frame 5 has no box
-DIST = [3.0, 2.0, 0.5, 0.9, 0.7, 0.6]
-LABELS = [0, 0, 0, 1, 1, 0]
-
-
-def _person(d):
-    """LIDAR points on a person d m ahead (0.1 m wide, 0.4 m tall) and its exact box."""
-    y, z = np.meshgrid(np.linspace(-0.05, 0.05, 4), np.linspace(-0.2, 0.2, 5))
-    pts = np.c_[np.full(y.size, d), y.ravel(), z.ravel()]
-    uv, _ = CALIB.project(pts)
-    box = [*uv.min(axis=0) - 0.5, *uv.max(axis=0) + 0.5, 0.99]
-    return pts, np.array([box])
-
-
-def _scene(path, version="7.3", right=True, size=(W, H)):
-    rng = np.random.default_rng(0)
-    wall = np.c_[np.full(6, 6.0), rng.uniform(-2, 2, 6), rng.uniform(-1, 1, 6)]
-    left, clouds, boxes = [], [], []
-    for i, d in enumerate(DIST):
-        pts, box = _person(d)
-        left.append(np.full((size[1], size[0], 3), 10 * i, np.uint8))
-        cloud = np.r_[pts, wall, [[-d, 0, 0]]]  # a point behind the camera never counts
-        clouds.append(np.zeros((0, 3)) if i == 2 else np.c_[cloud, np.ones(len(cloud))])
-        boxes.append(box if i != 5 else np.zeros((0, 5)))
-    rights = [255 - img for img in left] if right else None
-    write_raw_mat(path, left, rights, clouds, version=version)
-    return boxes
-
-
-def _box_dir(folder, boxes, base=0):
-    folder.mkdir(parents=True)
-    for i, b in enumerate(boxes):
-        np.savetxt(folder / f"frame_{i + base:04d}.txt", b)
 
 
 def test_box_distances_median_and_nan():
@@ -114,7 +70,7 @@ def test_frame_label():
 
 @pytest.mark.parametrize("version", ["5", "7.3"])
 def test_annotate_recording_known_geometry(tmp_path, version):
-    boxes = _scene(tmp_path / "r.mat", version)
+    boxes = scene(tmp_path / "r.mat", version)
     out = annotate_recording(
         tmp_path / "r.mat",
         tmp_path / "out" / "r",
@@ -137,7 +93,7 @@ def test_annotate_recording_known_geometry(tmp_path, version):
 
 
 def test_native_size_no_right_and_detector(tmp_path):
-    _scene(tmp_path / "r.mat", right=False)
+    scene(tmp_path / "r.mat", right=False)
     seen = []
 
     def detector(image):
@@ -155,7 +111,7 @@ def test_native_size_no_right_and_detector(tmp_path):
 
 
 def test_calibration_scaled_to_the_frames(tmp_path):
-    boxes = _scene(tmp_path / "r.mat", size=(W // 2, H // 2))
+    boxes = scene(tmp_path / "r.mat", size=(W // 2, H // 2))
     half = [np.c_[(b[:, :4] + 0.5) * 0.5 - 0.5, b[:, 4:]] for b in boxes]
     with pytest.warns(UserWarning, match=r"frames are 50x40 .* for 100x80: scaling K by 0.5"):
         out = annotate_recording(
@@ -167,7 +123,7 @@ def test_calibration_scaled_to_the_frames(tmp_path):
 
 
 def test_corrections_apply(tmp_path):
-    boxes = _scene(tmp_path / "r.mat")
+    boxes = scene(tmp_path / "r.mat")
     fix = Corrections.from_dict(
         {0: {"label": 1}, 5: {"add": [[30, 10, 70, 70]]}, 3: {"remove": "all"}}
     )
@@ -177,7 +133,7 @@ def test_corrections_apply(tmp_path):
 
 
 def _annotate(tmp_path, out: str = "out", **kwargs):
-    """Annotate ``tmp_path/r.mat`` (made by ``_scene``) into ``tmp_path/out``."""
+    """Annotate ``tmp_path/r.mat`` (made by ``scene``) into ``tmp_path/out``."""
     return annotate_recording(
         tmp_path / "r.mat", tmp_path / out, calib=CALIB, progress=False, **kwargs
     )
@@ -192,14 +148,14 @@ def _annotate(tmp_path, out: str = "out", **kwargs):
     ],
 )
 def test_detector_rows(tmp_path, found, expected):
-    _scene(tmp_path / "r.mat")
+    scene(tmp_path / "r.mat")
     out = _annotate(tmp_path, detector=lambda img: found, score_threshold=None)
     assert (Recording(out).ground_truth()["num_boxes"] == expected).all()
 
 
 @pytest.mark.parametrize("shape", [(5, 6), (5, 4)])
 def test_detector_rows_are_never_regrouped(tmp_path, shape):
-    _scene(tmp_path / "r.mat")
+    scene(tmp_path / "r.mat")
     rows = np.arange(np.prod(shape), dtype=np.float64).reshape(shape)
     message = rf"frame 0: boxes of shape \({shape[0]}, {shape[1]}\)"
     with pytest.raises(AnnotationError, match=message):
@@ -207,7 +163,7 @@ def test_detector_rows_are_never_regrouped(tmp_path, shape):
 
 
 def test_annotate_recording_picks_its_section_of_a_per_recording_file(tmp_path):
-    boxes = _scene(tmp_path / "r.mat")
+    boxes = scene(tmp_path / "r.mat")
     fix = Corrections(recordings={"r": Corrections.from_dict({0: {"label": 1}})}, source="fix")
     assert Recording(_annotate(tmp_path, boxes=boxes, corrections=fix)).labels[0] == 1
     other = Corrections(recordings={"q": Corrections()}, source="fix")
@@ -216,7 +172,7 @@ def test_annotate_recording_picks_its_section_of_a_per_recording_file(tmp_path):
 
 
 def test_bad_inputs_leave_finished_output(tmp_path):
-    boxes = _scene(tmp_path / "r.mat")
+    boxes = scene(tmp_path / "r.mat")
     out = annotate_recording(
         tmp_path / "r.mat", tmp_path / "r", calib=CALIB, boxes=boxes, progress=False
     )
@@ -247,16 +203,8 @@ def test_bad_inputs_leave_finished_output(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.mat", "r", "r.mat"]
 
 
-def _folder(tmp_path, names=("a", "b")):
-    src, box_root = tmp_path / "raw", tmp_path / "boxes"
-    src.mkdir()
-    for k, name in enumerate(names):
-        _box_dir(box_root / name, _scene(src / f"{name}.mat", "7.3" if k % 2 else "5"), base=1)
-    return src, box_root
-
-
 def test_annotate_folder_resumes(tmp_path, monkeypatch):
-    src, box_root = _folder(tmp_path)
+    src, box_root = raw_folder(tmp_path)
     out = tmp_path / "out"
     done = annotate_folder(src, out, calib=CALIB, boxes_dir=box_root, image_size=16, progress=False)
     assert [p.name for p in done] == ["a", "b"]
@@ -285,7 +233,7 @@ def test_annotate_folder_resumes(tmp_path, monkeypatch):
 
 
 def test_annotate_folder_failure_names_recording(tmp_path):
-    src, box_root = _folder(tmp_path, ("a", "b", "c"))
+    src, box_root = raw_folder(tmp_path, ("a", "b", "c"))
     (box_root / "c" / "frame_0003.txt").write_text("1 2 3\n")
     out = tmp_path / "out"
     message = r"annotating c\.mat failed: .*frame_0003\.txt line 1"
@@ -298,60 +246,3 @@ def test_annotate_folder_failure_names_recording(tmp_path):
     fix = Corrections.from_dict({0: {"label": 1}})
     with pytest.raises(ValueError, match="need a 'recordings"):
         annotate_folder(src, out, calib=CALIB, boxes_dir=box_root, corrections=fix)
-
-
-def test_cli(tmp_path, capsys):
-    from ttczoo.annotate.cli import main
-
-    src, box_root = _folder(tmp_path, ("a",))
-    calib = tmp_path / "calib.json"
-    CALIB.save(calib)
-    fix = tmp_path / "fix.yaml"
-    fix.write_text("recordings:\n  a:\n    frames:\n      0-1: {label: 1}\n")
-    args = [
-        str(src / "a.mat"),
-        "--calib",
-        str(calib),
-        "--boxes",
-        str(box_root / "a"),
-        "--out",
-        str(tmp_path / "out"),
-        "--image-size",
-        "16",
-        "--no-progress",
-        "--corrections",
-        str(fix),
-    ]
-    main(args)
-    rec = Recording(tmp_path / "out" / "a")
-    assert rec.labels.tolist() == [1, 1, 0, 1, 1, 0] and rec.width == 16
-    assert "1 recording(s)" in capsys.readouterr().out
-    meta = json.loads((tmp_path / "out" / "a" / "meta.json").read_text())
-    assert meta["extra"]["annotation"]["box_distance"] == "median"
-    main(args[:-2] + ["--box-distance", "nearest", "--out", str(tmp_path / "near")])
-    meta = json.loads((tmp_path / "near" / "a" / "meta.json").read_text())
-    assert meta["extra"]["annotation"]["box_distance"] == "nearest"
-    np.testing.assert_allclose(
-        Recording(tmp_path / "near" / "a").min_distance_m,
-        [3.0, 2.0, np.nan, 0.9, 0.7, np.nan],
-        atol=0.01,
-    )
-    with pytest.raises(SystemExit):
-        main(args + ["--box-distance", "mean"])
-    assert "invalid choice: 'mean'" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(args[:3] + ["--detector", "frcnn", "--out", str(tmp_path / "o2")])
-    assert "--detector-weights" in capsys.readouterr().err
-    bad = tmp_path / "bad.json"
-    bad.write_text(
-        json.dumps({"K": [[1]], "extrinsic": CALIB.extrinsic.tolist(), "image_size": [1, 1]})
-    )
-    with pytest.raises(SystemExit):
-        main([str(src), "--calib", str(bad), "--boxes", str(box_root), "--out", "x"])
-    assert "K must be 3×3" in capsys.readouterr().err
-
-
-def test_dispatch_through_ttczoo_cli():
-    from ttczoo.cli import TOOL_COMMANDS
-
-    assert TOOL_COMMANDS["annotate"] == "ttczoo.annotate.cli"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tests.annotate.helpers import FakeHOG
 from ttczoo.annotate.detectors import (
     FasterRCNNDetector,
     HOGDetector,
@@ -89,31 +90,11 @@ def test_faster_rcnn_bad_weights(tmp_path):
             FasterRCNNDetector(tmp_path / name, arch="mobilenet_v3_large_320_fpn")
 
 
-class _FakeHOG:
-    """Stands in for cv2's HOGDescriptor: records the image it got, returns one known box."""
-
-    def __init__(self) -> None:
-        self.shapes = []
-
-    def __call__(self):  # the "class" hog_descriptor_class returns: builds the detector
-        return self
-
-    def getDefaultPeopleDetector(self):  # noqa: N802 (OpenCV's names)
-        return None
-
-    def setSVMDetector(self, _svm) -> None:  # noqa: N802
-        pass
-
-    def detectMultiScale(self, gray, **_kwargs):  # noqa: N802
-        self.shapes.append(gray.shape)
-        return np.array([[40, 60, 64, 128]]), np.array([1.5])  # x, y, w, h in its own frame
-
-
 @pytest.fixture
 def fake_hog(monkeypatch):
     import ttczoo.annotate.detectors as detectors
 
-    fake = _FakeHOG()
+    fake = FakeHOG()
     monkeypatch.setattr(detectors, "hog_descriptor_class", lambda: fake)
     return fake
 
@@ -161,34 +142,3 @@ def test_hog_upscale_finds_boxes_on_small_frames_in_original_pixels():
     assert boxes.ndim == 2 and boxes.shape[1] == 5
     assert (boxes[:, [0, 2]] <= 150).all() and (boxes[:, [1, 3]] <= 112).all()
     assert repr(HOGDetector(upscale=None)) == "HOGDetector(max_width=640, upscale=auto)"
-
-
-@pytest.mark.parametrize(("flag", "upscale"), [(["--hog-upscale", "2.5"], 2.5), ([], 1.0)])
-def test_cli_hog_upscale_reaches_the_detector(monkeypatch, fake_hog, flag, upscale):
-    import ttczoo.annotate.cli as cli
-
-    seen = {}
-    monkeypatch.setattr(cli, "annotate_folder", lambda *a, **kw: seen.update(kw) or [])
-    cli.main(["x.mat", "--calib", "rig1", "--detector", "hog", "--out", "o", *flag])
-    assert isinstance(seen["detector"], HOGDetector) and seen["detector"].upscale == upscale
-    cli.main(
-        ["x.mat", "--calib", "rig1", "--detector", "hog", "--out", "o", "--hog-upscale", "AUTO"]
-    )
-    assert seen["detector"].upscale is None
-
-
-@pytest.mark.parametrize(
-    ("args", "message"),
-    [
-        (["--detector", "hog", "--hog-upscale", "0"], "--hog-upscale: must be a number > 0"),
-        (["--detector", "hog", "--hog-upscale", "x"], "got 'x'"),
-        (["--boxes", "b", "--hog-upscale", "2"], "--hog-upscale needs --detector hog"),
-    ],
-)
-def test_cli_bad_hog_upscale(monkeypatch, capsys, fake_hog, args, message):
-    import ttczoo.annotate.cli as cli
-
-    monkeypatch.setattr(cli, "annotate_folder", lambda *a, **kw: pytest.fail("ran"))
-    with pytest.raises(SystemExit):
-        cli.main(["x.mat", "--calib", "rig1", "--out", "o", *args])
-    assert message in capsys.readouterr().err

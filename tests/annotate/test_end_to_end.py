@@ -9,6 +9,9 @@ exact surface distances taken from the LIDAR's origin (``sensor_truth``). The pa
 a box also holds the background in the box (it reads about 3 cm long near 1 m), so a near
 collision can start a frame later: every mislabelled frame must sit at the 1 m threshold. The
 ``nearest`` rule (median of the box's nearest layer of points) must remove most of that bias.
+
+The default run checks the world's first recording (written in MATLAB v7.3); the whole world,
+in both file versions, is marked slow. The command line is checked in tests/cli/test_annotate.py.
 """
 
 from __future__ import annotations
@@ -16,14 +19,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ttczoo.annotate.annotate import annotate_folder
+from ttczoo.data.calibration import load_calibration
 from ttczoo.data.recordings import Recording
-from ttczoo.data.world import SyntheticWorld
-
-pytest.importorskip("ttczoo.annotate.annotate")
-
-from ttczoo.annotate.annotate import annotate_folder  # noqa: E402
-from ttczoo.annotate.calibration import load_calibration  # noqa: E402
-from ttczoo.data.world_raw import (  # noqa: E402
+from ttczoo.world.raw import (
     BOXES,
     CALIBRATION,
     compare_annotation,
@@ -31,9 +30,17 @@ from ttczoo.data.world_raw import (  # noqa: E402
     load_truth,
     write_world_raw,
 )
+from ttczoo.world.synthetic import SyntheticWorld
 
 #: Small, with near collisions in every recording (asserted below); not picked for agreement.
 WORLD = SyntheticWorld(seed=3, num_recordings=4, duration_s=15.0, image_size=48)
+
+#: (MATLAB version, recordings written): the first recording by default, all of them when slow.
+CASES = [
+    pytest.param(("7.3", 1), id="7.3-first"),
+    pytest.param(("7.3", 4), id="7.3-all", marks=pytest.mark.slow),
+    pytest.param(("5", 4), id="5-all", marks=pytest.mark.slow),
+]
 
 
 @pytest.fixture(scope="module")
@@ -43,20 +50,48 @@ def sims():
 
 @pytest.fixture(scope="module")
 def raw_dirs(tmp_path_factory):
+    """(version, count) -> the raw folder, written once per module."""
     cache = {}
 
-    def get(version: str):
-        if version not in cache:
-            out = tmp_path_factory.mktemp(f"raw_v{version}")
-            cache[version] = write_world_raw(WORLD, out, version=version, progress=False)
-        return cache[version]
+    def get(version: str, count: int):
+        if (version, count) not in cache:
+            out = tmp_path_factory.mktemp(f"raw_v{version}_{count}")
+            cache[version, count] = write_world_raw(
+                WORLD, out, version=version, num_recordings=count, progress=False
+            )
+        return cache[version, count]
+
+    return get
+
+
+@pytest.fixture(scope="module")
+def annotated(tmp_path_factory, raw_dirs):
+    """(version, count, rule) -> (raw folder, annotated folder), annotated once per module."""
+    cache = {}
+
+    def get(version: str, count: int, rule: str = "median"):
+        if (version, count, rule) not in cache:
+            raw = raw_dirs(version, count)
+            out = tmp_path_factory.mktemp(f"annotated_v{version}_{count}_{rule}")
+            # Exact boxes are not detections: no NMS (it would drop a person overlapping another).
+            paths = annotate_folder(
+                raw,
+                out,
+                calib=load_calibration(raw / CALIBRATION),
+                boxes_dir=raw / BOXES,
+                nms_iou=None,
+                progress=False,
+                box_distance=rule,
+            )
+            assert [p.name for p in paths] == [f"rec_{i:04d}" for i in range(count)]
+            cache[version, count, rule] = raw, out
+        return cache[version, count, rule]
 
     return get
 
 
 def _annotated(out_dir) -> tuple[list[np.ndarray], list[np.ndarray]]:
     recs = [Recording(p) for p in sorted(out_dir.iterdir()) if p.is_dir()]
-    assert [r.name for r in recs] == [f"rec_{i:04d}" for i in range(WORLD.num_recordings)]
     return [r.labels for r in recs], [r.min_distance_m for r in recs]
 
 
@@ -83,22 +118,14 @@ def _check(labels, dists, sims, raw) -> dict:
     return result
 
 
-@pytest.mark.parametrize("version", ["5", "7.3"])
-def test_exact_boxes_reproduce_the_labels(tmp_path, sims, raw_dirs, version):
-    raw = raw_dirs(version)
-    assert sorted(p.name for p in raw.glob("*.mat")) == [
-        f"rec_{i:04d}.mat" for i in range(WORLD.num_recordings)
-    ]
-    out = tmp_path / "annotated"
-    # Exact boxes are not detections: no NMS (it would drop a person overlapping another).
-    calib = load_calibration(raw / CALIBRATION)
-    paths = annotate_folder(
-        raw, out, calib=calib, boxes_dir=raw / BOXES, nms_iou=None, progress=False
-    )
-    assert len(paths) == WORLD.num_recordings
+@pytest.mark.parametrize("case", CASES)
+def test_exact_boxes_reproduce_the_labels(sims, annotated, case):
+    version, count = case
+    raw, out = annotated(version, count)
+    assert sorted(p.name for p in raw.glob("*.mat")) == [f"rec_{i:04d}.mat" for i in range(count)]
     labels, dists = _annotated(out)
     _check(labels, dists, sims, raw)
-    rec = Recording(paths[0])
+    rec = Recording(out / "rec_0000")
     assert rec.cameras == ("left", "right") and rec.num_frames == 150
     # The annotated distances are LIDAR medians: close to the exact ones where both see a person.
     true_d = np.concatenate([t["min_distance_m"] for t in load_truth(raw)])
@@ -112,20 +139,6 @@ def test_exact_boxes_reproduce_the_labels(tmp_path, sims, raw_dirs, version):
     assert np.median(np.abs(ann_d[near] - true_d[near])) < 0.06, ann_d[near] - true_d[near]
 
 
-def test_cli_annotate_matches(tmp_path, sims, raw_dirs):
-    from ttczoo import cli
-
-    if "annotate" not in getattr(cli, "TOOL_COMMANDS", {}):
-        pytest.skip("the annotate command is not wired into the CLI")
-    raw = raw_dirs("7.3")
-    out = tmp_path / "annotated"
-    args = ["annotate", str(raw), "--calib", str(raw / CALIBRATION)]
-    args += ["--boxes", str(raw / BOXES), "--out", str(out), "--nms", "1", "--no-progress"]
-    cli.main(args)
-    labels, dists = _annotated(out)
-    _check(labels, dists, sims, raw)
-
-
 def _near_error(raw, dists) -> np.ndarray:
     """Annotated minus true distance where the truth is within 0.3 m of 1 m."""
     true_d = np.concatenate([t["min_distance_m"] for t in load_truth(raw)])
@@ -135,21 +148,11 @@ def _near_error(raw, dists) -> np.ndarray:
     return ann_d[near] - true_d[near]
 
 
-def test_nearest_layer_rule_is_unbiased_and_onsets_agree(tmp_path, sims, raw_dirs):
-    raw = raw_dirs("7.3")
-    calib = load_calibration(raw / CALIBRATION)
+@pytest.mark.parametrize("case", CASES[:2])
+def test_nearest_layer_rule_is_unbiased_and_onsets_agree(sims, annotated, case):
     errors, results = {}, {}
     for rule in ("median", "nearest"):
-        out = tmp_path / rule
-        annotate_folder(
-            raw,
-            out,
-            calib=calib,
-            boxes_dir=raw / BOXES,
-            nms_iou=None,
-            progress=False,
-            box_distance=rule,
-        )
+        raw, out = annotated(*case, rule)
         labels, dists = _annotated(out)
         results[rule] = _check(labels, dists, sims, raw)
         errors[rule] = _near_error(raw, dists)

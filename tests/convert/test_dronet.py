@@ -7,7 +7,6 @@ float64 NumPy with weights read straight from the HDF5 file, never through the c
 from __future__ import annotations
 
 import json
-import os
 import shutil
 from pathlib import Path
 
@@ -16,27 +15,42 @@ import numpy as np
 import pytest
 import torch
 
-from ttczoo.convert.cli import main as convert_main
-from ttczoo.convert.dronet import (
-    DRONET_NUM_VALUES,
-    dronet_from_h5,
-    load_dronet_h5,
-    resnet8_state_from_h5,
+from tests.models.helpers import (
+    SHIPPED_DRONET,
+    assert_states_equal,
+    dronet_h5_path,
+    keras_weights,
+    random_dronet_state,
+    require_dronet_h5,
+    write_keras_h5,
 )
-from ttczoo.models.backbones import DroNet, ResNet8
-from ttczoo.models.spec import InputSpec
+from ttczoo.convert.dronet import DRONET_NUM_VALUES, dronet_from_h5, load_dronet_h5
+from ttczoo.models.backbones import DroNet
 
 
-def shared_dir() -> Path:
-    if os.environ.get("TTCZOO_SHARED"):
-        return Path(os.environ["TTCZOO_SHARED"])
-    return Path(__file__).resolve().parents[2].parent / "shared"
+@pytest.fixture(scope="module")
+def published_h5() -> Path:
+    """DroNet's ``model_weights.h5``; the tests that take it skip where it is absent."""
+    return require_dronet_h5()
 
 
-DRONET_DIR = shared_dir() / "dronet"
-H5 = DRONET_DIR / "model_weights.h5"
-JSON = DRONET_DIR / "model_struct.json"
-pytestmark = pytest.mark.skipif(not H5.is_file(), reason=f"DroNet weights not in {DRONET_DIR}")
+@pytest.fixture(scope="module")
+def model_struct(published_h5: Path) -> Path:
+    path = published_h5.with_name("model_struct.json")
+    if not path.is_file():
+        pytest.skip(f"DroNet's model_struct.json is not next to {published_h5}")
+    return path
+
+
+@pytest.fixture(scope="module")
+def random_state() -> dict[str, torch.Tensor]:
+    return random_dronet_state(seed=5)
+
+
+@pytest.fixture
+def keras_file(random_state, tmp_path: Path) -> Path:
+    """Random DroNet weights in Keras 2's HDF5 layout (as the published file's)."""
+    return write_keras_h5(tmp_path / "weights.h5", keras_weights(random_state))
 
 
 # --- independent reference: the Keras graph in NumPy ------------------------------------------
@@ -73,10 +87,10 @@ ACTIVATIONS = {
 }
 
 
-def keras_reference(images: np.ndarray) -> dict[str, np.ndarray]:
+def keras_reference(images: np.ndarray, h5: Path, struct: Path) -> dict[str, np.ndarray]:
     """Every layer's output for gray images (N, 200, 200, 1) in [0, 1], keyed by layer name."""
-    model = json.loads(JSON.read_text())["config"]
-    with h5py.File(H5, "r") as f:
+    model = json.loads(struct.read_text())["config"]
+    with h5py.File(h5, "r") as f:
         root = f["model_weights"] if "model_weights" in f else f
         weights = {}
         for name in root:
@@ -127,9 +141,10 @@ def keras_reference(images: np.ndarray) -> dict[str, np.ndarray]:
 
 def natural_frames(num: int = 3, size: int = 200, seed: int = 0) -> tuple[np.ndarray, str]:
     """Gray frames (N, size, size) in [0, 1] and their source: the project's synthetic hallway
-    when ``ttczoo.data.world`` is there, else scenes of gradients, shapes, edges, blur, noise."""
+    when ``ttczoo.world.synthetic`` is there, else scenes of gradients, shapes, edges, blur,
+    noise."""
     try:
-        from ttczoo.data.world import SyntheticWorld
+        from ttczoo.world.synthetic import SyntheticWorld
 
         world = SyntheticWorld(num_recordings=1, duration_s=1, image_size=size, stereo=False)
         rendered = list(world.render(world.simulate(0)))
@@ -169,15 +184,22 @@ def frames() -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def reference(frames) -> dict[str, np.ndarray]:
-    return keras_reference(frames[..., None])
+def reference(frames, published_h5, model_struct) -> dict[str, np.ndarray]:
+    return keras_reference(frames[..., None], published_h5, model_struct)
 
 
-# --- tests ------------------------------------------------------------------------------------
+# --- the published file ----------------------------------------------------------------------
 
 
-def test_dronet_matches_keras_graph(frames, reference) -> None:
-    model = dronet_from_h5(H5)
+def test_published_file_is_looked_for_where_ttczoo_shared_says(monkeypatch, tmp_path) -> None:
+    monkeypatch.setenv("TTCZOO_SHARED", str(tmp_path))
+    assert dronet_h5_path() == tmp_path / "dronet" / "model_weights.h5"
+    with pytest.raises(pytest.skip.Exception, match=f"not at {tmp_path}.*TTCZOO_SHARED"):
+        require_dronet_h5()
+
+
+def test_dronet_matches_keras_graph(published_h5, frames, reference) -> None:
+    model = dronet_from_h5(published_h5)
     assert not model.training
     captured = {}
     model.collision.register_forward_hook(lambda m, i, o: captured.update(logit=o))
@@ -202,131 +224,89 @@ def test_dronet_matches_keras_graph(frames, reference) -> None:
     assert np.ptp(ref_steering) > 1e-3 and np.ptp(reference["dense_2"]) > 1e-3
 
 
-def test_state_dict_is_complete_and_counted() -> None:
-    state = load_dronet_h5(H5)
+def test_published_state_dict_is_complete_and_counted(published_h5) -> None:
+    state = load_dronet_h5(published_h5)
     target = DroNet(in_channels=1).state_dict()
     assert set(state) == set(target)
     assert all(state[k].shape == target[k].shape and state[k].is_contiguous() for k in state)
     values = sum(v.numel() for k, v in state.items() if not k.endswith("num_batches_tracked"))
     assert values == DRONET_NUM_VALUES == 321_634
-    with h5py.File(H5, "r") as f:
-        kernel = f["model_weights/conv2d_1/conv2d_1/kernel:0"] if "model_weights" in f else None
-        kernel = np.asarray((kernel if kernel is not None else f["conv2d_1/conv2d_1/kernel:0"])[()])
+    with h5py.File(published_h5, "r") as f:
+        root = f["model_weights"] if "model_weights" in f else f
+        kernel = np.asarray(root["conv2d_1/conv2d_1/kernel:0"][()])
     np.testing.assert_array_equal(state["backbone.conv1.weight"][3, 0].numpy(), kernel[:, :, 0, 3])
 
 
-def _copy(tmp_path: Path) -> Path:
-    path = tmp_path / "weights.h5"
-    shutil.copy(H5, path)
-    return path
+def test_shipped_zoo_entry_is_the_conversion_of_the_published_file(published_h5) -> None:
+    from safetensors.torch import load_file
+
+    assert_states_equal(load_file(SHIPPED_DRONET), load_dronet_h5(published_h5))
+
+
+# --- Keras files written here ----------------------------------------------------------------
+
+
+def test_shipped_zoo_entry_is_a_complete_dronet() -> None:
+    from safetensors.torch import load_file
+
+    state = load_file(SHIPPED_DRONET)
+    model = DroNet()
+    model.load_state_dict(state)  # strict
+    values = sum(v.numel() for k, v in state.items() if not k.endswith("num_batches_tracked"))
+    assert values == DRONET_NUM_VALUES
+
+
+@pytest.mark.parametrize("model_save", [False, True], ids=["save_weights", "model.save"])
+def test_load_dronet_h5_inverts_the_keras_layout(random_state, tmp_path, model_save) -> None:
+    """``save_weights`` files (layers at the top level) and ``model.save`` files both load."""
+    path = write_keras_h5(tmp_path / "w.h5", keras_weights(random_state), model_save=model_save)
+    state = load_dronet_h5(path)
+    assert_states_equal(state, random_state)
+    assert all(v.is_contiguous() for v in state.values())
+    model = dronet_from_h5(path)
+    assert not model.training
+    assert_states_equal(model.state_dict(), random_state)
 
 
 def _root(f: h5py.File):
     return f["model_weights"] if "model_weights" in f else f
 
 
-def test_other_keras_layout(tmp_path, frames) -> None:
-    """``save_weights`` files (layers at the top level) and ``model.save`` files both load."""
-    with h5py.File(H5, "r") as src, h5py.File(tmp_path / "other.h5", "w") as dst:
-        if "model_weights" in src:  # model.save layout -> save_weights layout
-            for name in src["model_weights"]:
-                src.copy(src["model_weights"][name], dst, name)
-        else:
-            group = dst.create_group("model_weights")
-            for name in src:
-                src.copy(src[name], group, name)
-    a, b = load_dronet_h5(H5), load_dronet_h5(tmp_path / "other.h5")
-    assert all(torch.equal(a[k], b[k]) for k in a)
-
-
-def test_missing_layer_is_named(tmp_path) -> None:
-    path = _copy(tmp_path)
-    with h5py.File(path, "a") as f:
+def test_missing_layer_is_named(keras_file) -> None:
+    with h5py.File(keras_file, "a") as f:
         del _root(f)["conv2d_5"]
-    with pytest.raises(KeyError, match="conv2d_5.*block2.conv1"):
-        load_dronet_h5(path)
+    with pytest.raises(
+        KeyError, match=r"no weights for Keras layer 'conv2d_5' \(PyTorch 'backbone.block2.conv1'\)"
+    ):
+        load_dronet_h5(keras_file)
 
 
-def test_shape_mismatch_names_layer_and_shapes(tmp_path) -> None:
-    path = _copy(tmp_path)
-    with h5py.File(path, "a") as f:
+def test_shape_mismatch_names_layer_and_shapes(keras_file) -> None:
+    with h5py.File(keras_file, "a") as f:
         group = _root(f)["conv2d_2"]["conv2d_2"]
         del group["kernel:0"]
         group["kernel:0"] = np.zeros((3, 3, 32, 33), np.float32)
     with pytest.raises(ValueError, match=r"conv2d_2.*\(3, 3, 32, 32\).*\(3, 3, 32, 33\)"):
-        load_dronet_h5(path)
+        load_dronet_h5(keras_file)
 
 
-def test_unknown_weights_and_value_count_are_checked(tmp_path) -> None:
-    path = _copy(tmp_path)
-    with h5py.File(path, "a") as f:
+def test_unknown_weights_and_value_count_are_checked(keras_file, tmp_path) -> None:
+    other = tmp_path / "other.h5"
+    shutil.copy(keras_file, other)
+    with h5py.File(keras_file, "a") as f:
         _root(f)["flatten_1"]["extra:0"] = np.zeros(3, np.float32)
-    with pytest.raises(ValueError, match="lacks.*flatten_1"):
-        load_dronet_h5(path)
-    path = _copy(tmp_path)
-    with h5py.File(path, "a") as f:
+    with pytest.raises(
+        ValueError, match=r"Keras layers with weights that DroNet lacks: \['flatten_1'\]"
+    ):
+        load_dronet_h5(keras_file)
+    with h5py.File(other, "a") as f:
         _root(f)["conv2d_1"]["conv2d_1"]["extra:0"] = np.zeros(3, np.float32)
-    with pytest.raises(ValueError, match="expected 321,634 values.*found 321,637"):
-        load_dronet_h5(path)
+    with pytest.raises(
+        ValueError, match="expected 321,634 values in DroNet's weights, found 321,637"
+    ):
+        load_dronet_h5(other)
 
 
-def test_resnet8_pretrained_h5_and_state_dict(tmp_path, frames) -> None:
-    x = torch.from_numpy(frames[:, None, None].astype(np.float32))  # (B, T=1, 1, H, W)
-    dronet = dronet_from_h5(H5)
-    with torch.no_grad():
-        expected = dronet.backbone(x)
-        from_h5 = ResNet8(pretrained=H5).eval()
-        assert torch.equal(from_h5(x), expected)
-        # A DroNet state dict (as `convert dronet` writes) and a bare ResNet8 one.
-        for name, state in {
-            "dronet.pt": dronet.state_dict(),
-            "resnet8.pth": resnet8_state_from_h5(H5),
-        }.items():
-            torch.save(state, tmp_path / name)
-            assert torch.equal(ResNet8(pretrained=tmp_path / name).eval()(x), expected)
-
-
-def test_resnet8_rgb_from_gray_weights(frames) -> None:
-    """The stem is spread over RGB with luma weights: RGB input == its gray version."""
-    rng = np.random.default_rng(1)
-    rgb = np.clip(frames[..., None] + rng.normal(0, 0.1, (*frames.shape, 3)), 0, 1)
-    rgb_t = torch.from_numpy(rgb.astype(np.float32)).permute(0, 3, 1, 2)[:, None]
-    gray_t = (rgb_t * torch.tensor([0.299, 0.587, 0.114]).view(1, 1, 3, 1, 1)).sum(2, True)
-    with torch.no_grad():
-        out_rgb = ResNet8(in_channels=3, pretrained=str(H5)).eval()(rgb_t)
-        out_gray = ResNet8(in_channels=1, pretrained=str(H5)).eval()(gray_t)
-    torch.testing.assert_close(out_rgb, out_gray, atol=1e-5, rtol=1e-5)
-    # ...and that is the gray conversion ttczoo applies to uint8 RGB clips.
-    clip = torch.randint(0, 256, (1, 1, 3, 8, 8), dtype=torch.uint8)
-    spec = InputSpec((8, 8), channels=1, mean=(0.0,), std=(1.0,))
-    luma = (clip.float() / 255 * torch.tensor([0.299, 0.587, 0.114]).view(1, 1, 3, 1, 1)).sum(2)
-    torch.testing.assert_close(spec.normalize(clip)[:, :, 0], luma)
-
-
-def test_resnet8_pretrained_errors(tmp_path) -> None:
-    torch.save({"conv1.weight": torch.zeros(32, 3, 5, 5)}, tmp_path / "rgb.pt")
-    with pytest.raises(ValueError, match="only gray -> RGB"):
-        ResNet8(in_channels=1, pretrained=tmp_path / "rgb.pt")
-    torch.save({"features.0.weight": torch.zeros(1)}, tmp_path / "vgg.pt")
-    with pytest.raises(ValueError, match="missing keys"):
-        ResNet8(pretrained=tmp_path / "vgg.pt")
-    with pytest.raises(FileNotFoundError):
-        ResNet8(pretrained=tmp_path / "absent.h5")
-
-
-@pytest.mark.parametrize("suffix", [".pt", ".safetensors"])
-def test_cli_dronet(tmp_path, suffix, capsys) -> None:
-    out = tmp_path / f"dronet{suffix}"
-    convert_main(["dronet", str(H5), "--out", str(out)])
-    assert "DroNet" in capsys.readouterr().out
-    if suffix == ".pt":
-        state = torch.load(out, weights_only=True)
-    else:
-        from safetensors.torch import load_file
-
-        state = load_file(out)
-    model = DroNet()
-    model.load_state_dict(state)
-    expected = load_dronet_h5(H5)
-    assert all(torch.equal(state[k], expected[k]) for k in expected)
-    assert torch.equal(ResNet8(pretrained=out).conv1.weight, expected["backbone.conv1.weight"])
+def test_a_missing_file_is_named(tmp_path) -> None:
+    with pytest.raises(FileNotFoundError, match="DroNet weights not found: .*absent.h5"):
+        load_dronet_h5(tmp_path / "absent.h5")

@@ -1,3 +1,5 @@
+"""Recording folders: writing atomically, reading lazily, bad folders named; label CSVs."""
+
 import json
 
 import numpy as np
@@ -10,6 +12,7 @@ from ttczoo.data.recordings import (
     RecordingWriter,
     find_recordings,
     is_complete_recording,
+    read_label_csv,
 )
 
 
@@ -70,7 +73,9 @@ def test_truncated_frames_file_names_where_frames_stop(tmp_path):
 def test_bad_label_rows_name_the_line(tmp_path):
     path = write_tiny_recording(tmp_path / "rec", np.zeros(4, dtype=np.uint8))
     (path / "labels.csv").write_text("frame,near_collision\n0,0\n1,2\n2,0\n3,0\n")
-    with pytest.raises(RecordingError, match="line 3"):
+    with pytest.raises(
+        RecordingError, match=r"rec.labels\.csv line 3: near_collision must be 0 or 1"
+    ):
         Recording(path)
 
 
@@ -109,3 +114,57 @@ def test_labels_edited_in_a_spreadsheet_keep_reading(tmp_path):
     labels = folder / "labels.csv"
     labels.write_bytes(labels.read_text().encode("utf-8-sig"))  # Excel's "CSV UTF-8"
     assert Recording(folder).labels.tolist() == [0, 1, 1]
+
+
+# ------------------------------------------------------------- read_label_csv: the one reader
+
+
+def test_label_csv_with_and_without_distances(tmp_path):
+    path = tmp_path / "labels.csv"
+    path.write_text("frame,near_collision,min_distance_m\n0,0,2.5\n1,1,\n2,1,0.8\n")
+    labels, dists = read_label_csv(path)
+    assert labels.dtype == np.uint8 and labels.tolist() == [0, 1, 1]
+    assert dists.dtype == np.float32
+    np.testing.assert_allclose(dists, [2.5, np.nan, 0.8])  # an empty distance is unknown
+    path.write_text("frame,near_collision\n0,1\n")
+    labels, dists = read_label_csv(path)
+    assert labels.tolist() == [1] and dists is None
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("frame,near_collision\n0,0\n1,2\n", r"line 3: near_collision must be 0 or 1, got 2"),
+        ("frame,near_collision\n0,0\n2,1\n", r"line 3: frame 2 out of order, expected frame 1"),
+        ("frame,near_collision\n1,0\n", r"line 2: frame 1 out of order, expected frame 0"),
+        ("frame,near_collision\n0,0\n1,yes\n", r"line 3: cannot read \{'frame': '1'"),
+        ("frame,near_collision\n0\n", r"line 2: cannot read"),  # a short row
+        ("frame,near_collision,min_distance_m\n0,0,far\n", r"line 2: cannot read"),
+    ],
+)
+def test_a_bad_label_row_names_the_file_and_line(tmp_path, text, message):
+    path = tmp_path / "x.csv"
+    path.write_text(text)
+    with pytest.raises(RecordingError, match=message) as info:
+        read_label_csv(path)
+    assert str(info.value).startswith(f"{path} line ")
+    assert isinstance(info.value, ValueError)
+
+
+def test_a_label_file_without_its_columns_or_missing(tmp_path):
+    path = tmp_path / "x.csv"
+    path.write_text("frame,collision\n0,0\n")
+    with pytest.raises(RecordingError, match=r"x.csv: needs columns 'frame,near_collision', found"):
+        read_label_csv(path)
+    path.write_text("")
+    with pytest.raises(RecordingError, match="needs columns"):
+        read_label_csv(path)
+    with pytest.raises(RecordingError, match=r"label file .*gone.csv is missing"):
+        read_label_csv(tmp_path / "gone.csv")
+
+
+def test_label_csv_with_a_byte_order_mark(tmp_path):
+    path = tmp_path / "labels.csv"
+    path.write_bytes("frame,near_collision\r\n0,0\r\n1,1\r\n".encode("utf-8-sig"))
+    labels, dists = read_label_csv(path)
+    assert labels.tolist() == [0, 1] and dists is None

@@ -1,78 +1,27 @@
-"""Videos and image folders: ingestion, fps resampling, labels, truncation, the data module."""
+"""Videos and image folders: ingestion into the cache, fps resampling, labels, truncation."""
 
 from __future__ import annotations
-
-import csv
 
 import cv2
 import numpy as np
 import pytest
 
+from tests.data.helpers import stamps, write_images, write_labels, write_video
 from ttczoo.data.recordings import Recording
 from ttczoo.data.video import (
     VideoDecodeError,
     find_video_sources,
     ingest_video,
     ingest_videos,
-    read_label_csv,
+    is_labelled,
 )
-
-BITS = 8
-WIDTH, HEIGHT = 64, 32
-
-
-def stamp(index: int) -> np.ndarray:
-    """A BGR frame showing `index` in binary: 8 vertical stripes, white for a 1 bit."""
-    frame = np.full((HEIGHT, WIDTH, 3), 0, dtype=np.uint8)
-    stripe = WIDTH // BITS
-    for bit in range(BITS):
-        if (index >> bit) & 1:
-            frame[:, bit * stripe : (bit + 1) * stripe] = 255
-    return frame
-
-
-def read_stamp(frame: np.ndarray) -> int:
-    """Inverse of `stamp` on a stored (square, resized) RGB frame."""
-    stripe = frame.shape[1] / BITS
-    row = frame[frame.shape[0] // 2, :, 1].astype(float)
-    bits = [row[int((b + 0.5) * stripe)] > 127 for b in range(BITS)]
-    return sum(1 << b for b, on in enumerate(bits) if on)
-
-
-def write_video(path, num_frames: int, fps: float = 30.0, fourcc: str | None = None):
-    fourcc = fourcc or ("mp4v" if path.suffix == ".mp4" else "MJPG")
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), fps, (WIDTH, HEIGHT))
-    assert writer.isOpened(), f"OpenCV cannot write {path.suffix} with {fourcc}"
-    for i in range(num_frames):
-        writer.write(stamp(i))
-    writer.release()
-    return path
-
-
-def write_labels(path, labels) -> None:
-    with open(path, "w", newline="") as f:
-        out = csv.writer(f)
-        out.writerow(["frame", "near_collision"])
-        out.writerows([i, int(v)] for i, v in enumerate(labels))
-
-
-def write_images(folder, num_frames: int, suffix: str = ".png"):
-    folder.mkdir(parents=True)
-    for i in range(num_frames):
-        cv2.imwrite(str(folder / f"{i + 1}{suffix}"), stamp(i))  # 1, 2, …, 10: natural order
-    return folder
 
 
 def _cache_files() -> list:
-    from ttczoo.data.cache import ttczoo_home
+    from ttczoo.cache import ttczoo_home
 
     root = ttczoo_home() / "videos"
     return list(root.rglob("*")) if root.exists() else []
-
-
-def stamps(path) -> list[int]:
-    recording = Recording(path)
-    return [read_stamp(f) for f in recording.frames("left", range(recording.num_frames))]
 
 
 def test_a_30_fps_mp4_becomes_10_fps_with_its_labels(tmp_path):
@@ -87,13 +36,14 @@ def test_a_30_fps_mp4_becomes_10_fps_with_its_labels(tmp_path):
     assert np.flatnonzero(recording.labels).tolist() == [16, 17, 18, 19]
     extra = recording.meta["extra"]
     assert extra["labelled"] and extra["source_fps"] == 30.0 and extra["source_frames"] == 90
+    assert is_labelled(recording)
 
 
 def test_an_avi_without_labels_is_unlabelled(tmp_path):
     path = ingest_video(write_video(tmp_path / "clip.avi", 25, fps=10.0), store_size=16)
     recording = Recording(path)
     assert recording.num_frames == 25 and not recording.labels.any()
-    assert recording.meta["extra"]["labelled"] is False
+    assert recording.meta["extra"]["labelled"] is False and not is_labelled(recording)
     assert stamps(path) == list(range(25))
 
 
@@ -175,7 +125,8 @@ def test_an_undecodable_image_names_it(tmp_path):
     (folder / "4.png").write_bytes(b"broken")
     with pytest.raises(VideoDecodeError, match=r"image 4.png \(frame 3\)"):
         ingest_video(folder, store_size=16)
-    path = ingest_video(folder, store_size=16, allow_truncated=True)
+    with pytest.warns(UserWarning, match=r"keeping the 3 decoded frames"):
+        path = ingest_video(folder, store_size=16, allow_truncated=True)
     assert stamps(path) == [0, 1, 2]
 
 
@@ -186,14 +137,12 @@ def test_labels_that_disagree_with_the_frames(tmp_path):
         ingest_video(video, store_size=16)
 
 
-def test_a_malformed_label_csv_names_the_line(tmp_path):
-    path = tmp_path / "x.csv"
-    path.write_text("frame,near_collision\n0,0\n1,2\n")
-    with pytest.raises(ValueError, match="x.csv line 3: near_collision must be 0 or 1"):
-        read_label_csv(path)
-    path.write_text("frame,collision\n0,0\n")
-    with pytest.raises(ValueError, match="needs columns 'frame,near_collision'"):
-        read_label_csv(path)
+def test_a_malformed_label_csv_beside_a_video_names_its_line(tmp_path):
+    video = write_video(tmp_path / "x.avi", 3, fps=10.0)
+    (tmp_path / "x.csv").write_text("frame,near_collision\n0,0\n1,2\n2,0\n")
+    with pytest.raises(ValueError, match=r"x.csv line 3: near_collision must be 0 or 1"):
+        ingest_video(video, store_size=16)
+    assert not [p for p in _cache_files() if p.is_file()], "nothing left in the cache"
 
 
 @pytest.mark.parametrize("given", [".", ".."])
@@ -213,10 +162,3 @@ def test_a_relative_folder_keeps_its_name_and_never_replaces_the_cache(
     out = ingest_video(source, fps=10, store_size=8, root=cache)
     assert Recording(out).name == "seq" and out.parent.parent == cache
     assert (cache / "keep.txt").read_text() == "another recording's data"
-
-
-def test_label_csv_with_a_byte_order_mark(tmp_path):
-    path = tmp_path / "labels.csv"
-    path.write_bytes("frame,near_collision\r\n0,0\r\n1,1\r\n".encode("utf-8-sig"))
-    labels, dists = read_label_csv(path)
-    assert labels.tolist() == [0, 1] and dists is None

@@ -1,54 +1,99 @@
-"""Backbones, fusers and heads: contract tests over the whole registry, then per-part checks.
+"""Contract tests over the part registries (:mod:`ttczoo.models.parts`).
 
-The contract tests are parametrised over ``BACKBONES.names()`` etc., so a part registered later
-(built in or through a plugin) is tested without editing this file.
+Every test here is parametrised over ``BACKBONES.names()``, ``FUSERS.names()`` or
+``HEADS.names()``, so a part registered later (built in or through a plugin) is tested without
+editing this file. Backbones run at the smallest size they take (32 px, else 64 px) on clips of
+two frames, each built once for the file; checks of shapes and layouts run on the meta device.
+resnet34 and resnet50 (the ResNet class of resnet18, deeper) compute only with ``-m slow``. What
+a single part computes is tested in the file named after its module.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import pytest
 import torch
-import torch.nn.functional as F
 
-from ttczoo.models.backbones import VGG16, Backbone, DroNet, ResNet8
-from ttczoo.models.backbones.resnet8 import KERAS_NAMES, Conv2dSame, tf_same_padding
-from ttczoo.models.fusers import ConcatFuser
-from ttczoo.registry import BACKBONES, FUSERS, HEADS
+from tests.models.helpers import on_meta, shapes
+from ttczoo.models import Backbone
+from ttczoo.models.parts import BACKBONES, FUSERS, HEADS
 
-SMALL_IMAGE = 64  # every backbone here halves at most 5 times; keeps the CPU tests fast
-DRONET_H5 = Path(__file__).resolve().parents[2].parent / "shared" / "dronet" / "model_weights.h5"
+SIZES = (32, 64)  # tried in turn: AlexNet needs 63 px
+# The smallest member of a family that takes a model name.
+SMALL_ARGS = {"timm": {"model_name": "test_resnet"}}
+# Same class as resnet18 at more depth: 1-2 s of CPU for each forward/backward whatever the
+# input size, and a second at building. The ResNet class runs in the default run as resnet18;
+# these two on the meta device (here, and their layouts in backbones/test_resnet.py).
+SAME_CLASS_DEEPER = ("resnet34", "resnet50")
+CPU_RUNS = [
+    pytest.param(name, marks=pytest.mark.slow) if name in SAME_CLASS_DEEPER else name
+    for name in BACKBONES.names()
+]
 
 
-def small_backbone(name: str) -> Backbone:
-    kwargs = {"image_size": SMALL_IMAGE} if "image_size" in BACKBONES.accepted_kwargs(name) else {}
-    return BACKBONES.build(name, **kwargs)
+def small_kwargs(name: str) -> dict:
+    """Keyword arguments that build backbone ``name`` small (``image_size``, when it takes one)."""
+    if name == "timm":
+        pytest.importorskip("timm")
+    kwargs = dict(SMALL_ARGS.get(name, {}))
+    if "image_size" not in BACKBONES.accepted_kwargs(name):
+        return kwargs
+    for size in SIZES:
+        try:
+            on_meta(BACKBONES.build, name, **kwargs, image_size=size)
+        except ValueError as e:
+            if "image_size" not in str(e):
+                raise
+            continue
+        return {**kwargs, "image_size": size}
+    pytest.fail(f"backbone {name!r} takes none of the image sizes {SIZES}")
 
 
-# --- contract: every registered backbone -----------------------------------------------------
+@pytest.fixture(scope="module")
+def backbones() -> dict:
+    """Backbones built once for this file, by name: see :func:`small`."""
+    return {}
 
 
-@pytest.mark.parametrize("name", BACKBONES.names(examples=True))
-@pytest.mark.parametrize("num_frames", [1, 3])
-def test_backbone_forward_backward(name: str, num_frames: int) -> None:
-    torch.manual_seed(0)
-    backbone = small_backbone(name)
+def small(backbones: dict, name: str) -> tuple[dict, Backbone]:
+    """``(kwargs, backbone)``: the registered backbone ``name`` built small (once per file)."""
+    if name not in backbones:
+        kwargs = small_kwargs(name)
+        torch.manual_seed(0)
+        backbones[name] = kwargs, BACKBONES.build(name, **kwargs)
+    return backbones[name]
+
+
+def output_shape(backbone: Backbone, batch: int, num_frames: int) -> tuple[int, ...]:
+    t, h, w = backbone.feature_shape(num_frames)
+    return batch, t, backbone.out_channels, h, w
+
+
+# --- every registered backbone ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", CPU_RUNS)
+def test_backbone_forward_backward(backbones, name: str) -> None:
+    _, backbone = small(backbones, name)
+    backbone.train().zero_grad(set_to_none=True)
     spec = backbone.input_spec
     assert isinstance(backbone.out_channels, int) and isinstance(backbone.frame_wise, bool)
-    x = torch.randn(2, num_frames, spec.channels, *spec.image_size, requires_grad=True)
+    x = torch.randn(2, 2, spec.channels, *spec.image_size, requires_grad=True)
     out = backbone(x)
-    assert out.shape == (2, *_with_channels(backbone.feature_shape(num_frames), backbone))
+    assert out.shape == output_shape(backbone, 2, 2)
     if backbone.frame_wise:
-        assert out.shape[1] == num_frames
+        assert out.shape[1] == 2
     out.square().mean().backward()
-    assert x.grad is not None and x.grad.abs().sum() > 0
+    assert x.grad is not None and x.grad[:, 0].abs().sum() > 0  # the oldest frame counts too
     assert all(p.grad is not None for p in backbone.parameters() if p.requires_grad)
 
 
-@pytest.mark.parametrize("name", BACKBONES.names(examples=True))
-def test_backbone_feature_shape_matches_dry_run_and_keeps_state(name: str) -> None:
-    backbone = small_backbone(name).train()
+@pytest.mark.parametrize("name", CPU_RUNS)
+def test_backbone_feature_shape_matches_dry_run_and_keeps_state(backbones, name: str) -> None:
+    _, backbone = small(backbones, name)
+    backbone.train()
     before = {k: v.clone() for k, v in backbone.state_dict().items()}
     # The base implementation is the ground truth a formula override must agree with.
     assert backbone.feature_shape(3) == Backbone.feature_shape(backbone, 3)
@@ -57,21 +102,64 @@ def test_backbone_feature_shape_matches_dry_run_and_keeps_state(name: str) -> No
         assert torch.equal(value, before[key]), f"feature_shape changed {key}"
 
 
-@pytest.mark.parametrize("name", BACKBONES.names(examples=True))
+@pytest.mark.parametrize("name", BACKBONES.names())
+@pytest.mark.parametrize("num_frames", [1, 2, 5])
+def test_backbone_feature_shape_matches_a_meta_dry_run(name: str, num_frames: int) -> None:
+    """The same check without computing anything: the dry run on the meta device."""
+    backbone = on_meta(BACKBONES.build, name, **small_kwargs(name))
+    assert backbone.feature_shape(num_frames) == Backbone.feature_shape(backbone, num_frames)
+
+
+@pytest.mark.parametrize("name", BACKBONES.names())
 def test_backbone_rejects_wrong_channels(name: str) -> None:
-    backbone = small_backbone(name)
-    channels = 2  # neither gray nor RGB
-    x = torch.zeros(1, 1, channels, *backbone.input_spec.image_size)
+    backbone = on_meta(BACKBONES.build, name, **small_kwargs(name))
+    x = torch.zeros(1, 1, 2, *backbone.input_spec.image_size, device="meta")  # not gray or RGB
     with pytest.raises(ValueError, match="channel"):
         backbone(x)
+    frames = torch.zeros(1, backbone.input_spec.channels, *backbone.input_spec.image_size)
+    with pytest.raises(ValueError, match=r"\(B, T, C, H, W\)"):
+        backbone(frames.to("meta"))
 
 
-def _with_channels(shape: tuple[int, int, int], backbone: Backbone) -> tuple[int, ...]:
-    t, h, w = shape
-    return t, backbone.out_channels, h, w
+@pytest.mark.parametrize("name", BACKBONES.names())
+def test_backbone_builds_on_the_meta_device(backbones, name: str) -> None:
+    """The CLI checks a model by building it on the meta device: it must be the same model."""
+    kwargs, backbone = small(backbones, name)
+    meta = on_meta(BACKBONES.build, name, **kwargs)
+    assert all(v.is_meta for v in meta.state_dict().values())
+    assert shapes(meta.state_dict()) == shapes(backbone.state_dict())
+    assert meta.input_spec == backbone.input_spec and meta.out_channels == backbone.out_channels
+    assert meta.feature_shape(3) == backbone.feature_shape(3)
 
 
-# --- contract: every registered fuser --------------------------------------------------------
+@pytest.mark.parametrize("name", CPU_RUNS)
+def test_backbone_loads_its_own_weights_file(backbones, name: str, tmp_path: Path) -> None:
+    if "pretrained" not in BACKBONES.accepted_kwargs(name):
+        pytest.skip(f"backbone {name!r} takes no pretrained weights")
+    from safetensors.torch import save_file
+
+    kwargs, backbone = small(backbones, name)
+    state = {k: v.detach().clone().contiguous() for k, v in backbone.state_dict().items()}
+    path = tmp_path / f"{name}.safetensors"
+    save_file(state, str(path))
+    torch.manual_seed(1)  # other random values than the file's
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # its own keys, all of them: nothing to warn about
+        loaded = BACKBONES.build(name, **kwargs, pretrained=str(path))
+    got = loaded.state_dict()
+    assert set(got) == set(state) and all(torch.equal(got[k], state[k]) for k in state)
+
+
+@pytest.mark.parametrize("name", BACKBONES.names())
+def test_backbone_refuses_a_missing_weights_file(name: str, tmp_path: Path) -> None:
+    if "pretrained" not in BACKBONES.accepted_kwargs(name):
+        pytest.skip(f"backbone {name!r} takes no pretrained weights")
+    kwargs = small_kwargs(name)
+    with pytest.raises(FileNotFoundError, match="absent.pt"):
+        on_meta(BACKBONES.build, name, **kwargs, pretrained=str(tmp_path / "absent.pt"))
+
+
+# --- every registered fuser ------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("name", FUSERS.names())
@@ -83,43 +171,29 @@ def test_fuser_width_and_backward(name: str, num_frames: int) -> None:
     assert out.shape == (2, fuser.out_features)
     out.square().mean().backward()
     assert x.grad is not None and x.grad.abs().sum() > 0
+    assert all(p.grad is not None for p in fuser.parameters())
 
 
 @pytest.mark.parametrize("name", FUSERS.names())
 def test_fuser_errors_name_what_it_was_built_for(name: str) -> None:
     fuser = FUSERS.build(name, 8, 6, (3, 4))
-    with pytest.raises(ValueError, match=r"built for 6 frame\(s\).*got 4"):
+    with pytest.raises(ValueError, match=r"built for 6 frame\(s\) of features \(T'\), got 4"):
         fuser(torch.zeros(2, 4, 8, 3, 4))
     with pytest.raises(ValueError, match="built for 8 channels, got 5"):
         fuser(torch.zeros(2, 6, 5, 3, 4))
     with pytest.raises(ValueError, match=r"\(B, T', C', h, w\) = \(B, 6, 8, 3, 4\)"):
         fuser(torch.zeros(2, 6, 8, 12))
+    with pytest.raises(ValueError, match="needs in_channels >= 1 and num_frames >= 1"):
+        FUSERS.build(name, 8, 0, (3, 4))
 
 
-def test_concat_is_the_papers_fusion() -> None:
-    fuser = FUSERS.build("concat", 8, 3, (3, 4), reduced_channels=5)
-    assert isinstance(fuser, ConcatFuser) and fuser.out_features == 5 * 3 * 4 * 3
-    x = torch.randn(2, 3, 8, 3, 4)
-    # Per frame: conv, flatten in C,h,w order; frames concatenated oldest first.
-    expected = torch.cat([fuser.conv(x[:, i]).flatten(1) for i in range(3)], dim=1)
-    torch.testing.assert_close(fuser(x), expected)
-    with pytest.raises(ValueError, match="built for 3x4 feature maps, got 4x4"):
-        fuser(torch.zeros(2, 3, 8, 4, 4))
+@pytest.mark.parametrize("name", FUSERS.names())
+def test_fuser_refuses_wired_arguments(name: str) -> None:
+    with pytest.raises(TypeError, match=f"fuser {name!r}: 'in_channels' are wired"):
+        FUSERS.build(name, 8, 6, (3, 4), in_channels=8)
 
 
-def test_paper_concat_width_at_224() -> None:
-    fuser = FUSERS.build("concat", 512, 6, (7, 7))
-    assert fuser.out_features == 4704
-    assert fuser.conv.weight.shape == (16, 512, 3, 3) and fuser.conv.bias is not None
-
-
-def test_pool_averages_time_and_space() -> None:
-    fuser = FUSERS.build("pool", 8, 2, (3, 4))
-    x = torch.randn(2, 2, 8, 3, 4)
-    torch.testing.assert_close(fuser(x), x.mean(dim=(1, 3, 4)))
-
-
-# --- contract: every registered head ---------------------------------------------------------
+# --- every registered head -------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("name", HEADS.names())
@@ -133,126 +207,28 @@ def test_head_contract(name: str) -> None:
     assert head.seconds(prediction).shape == (4,)
     loss.backward()
     assert features.grad is not None
+    assert all(p.grad is not None for p in head.parameters())
     with pytest.raises(ValueError, match=r"\(B, 10\)"):
         head(torch.zeros(4, 11))
+    with pytest.raises(ValueError, match="one target per sample"):
+        head.loss(prediction, torch.zeros(3))
 
 
-def test_regression_head_is_the_papers() -> None:
-    head = HEADS.build("regression", 4704)
-    kinds = [type(m).__name__ for m in head.layers]
-    assert kinds == ["ReLU", "Linear", "ReLU", "Dropout", "Linear"]
-    assert head.layers[1].weight.shape == (2048, 4704)
-    assert head.layers[4].weight.shape == (1, 2048)
-    assert head.layers[3].p == 0.5
-    prediction = torch.tensor([[1.0], [3.0]])
-    assert head.loss(prediction, torch.tensor([0.0, 1.0])).item() == pytest.approx(2.5)
-    torch.testing.assert_close(head.seconds(prediction), torch.tensor([1.0, 3.0]))
-
-
-# --- VGG-16 ----------------------------------------------------------------------------------
-
-
-def test_vgg16_matches_torchvision_layout() -> None:
-    tv_vgg = pytest.importorskip("torchvision.models.vgg")
-    backbone = VGG16()
-    # torchvision's own builder of vgg16().features, without the 120M-value classifier.
-    reference = tv_vgg.make_layers(tv_vgg.cfgs["D"], batch_norm=False)
-    ours = {k: v.shape for k, v in backbone.features.state_dict().items()}
-    assert ours == {k: v.shape for k, v in reference.state_dict().items()}
-    assert [type(m) for m in backbone.features] == [type(m) for m in reference]
-    assert len(backbone.features) == 31
-    assert sum(p.numel() for p in backbone.features.parameters()) == 14_714_688
-    assert next(iter(backbone.state_dict())) == "features.0.weight"
-
-
-def test_vgg16_at_224_gives_512x7x7() -> None:
-    backbone = VGG16().eval()
-    assert backbone.feature_shape(6) == (6, 7, 7)
-    with torch.no_grad():  # the only forward pass at 224 px in the suite
-        assert backbone.forward_frames(torch.zeros(1, 3, 224, 224)).shape == (1, 512, 7, 7)
-
-
-# --- ResNet-8 / DroNet -----------------------------------------------------------------------
-
-
-def test_tf_same_padding_by_hand() -> None:
-    # 5x5/2 on 200: out 100, total pad (100-1)*2+5-200 = 3 -> 1 top/left, 2 bottom/right.
-    assert tf_same_padding(200, 5, 2) == (1, 2)
-    assert tf_same_padding(49, 3, 2) == (1, 1)  # (25-1)*2+3-49 = 2
-    assert tf_same_padding(49, 1, 2) == (0, 0)  # 1x1 shortcut never pads
-    assert tf_same_padding(25, 3, 1) == (1, 1)
-    assert tf_same_padding(8, 3, 2) == (0, 1)  # even input: the extra pixel goes after
-
-
-def test_conv2d_same_pads_bottom_right() -> None:
-    torch.manual_seed(0)
-    conv = Conv2dSame(1, 2, 5, stride=2)
-    x = torch.randn(1, 1, 200, 200)
-    out = conv(x)
-    assert out.shape == (1, 2, 100, 100)
-    expected = F.conv2d(F.pad(x, (1, 2, 1, 2)), conv.weight, conv.bias, stride=2)
-    torch.testing.assert_close(out, expected)
-
-
-def test_resnet8_sizes_at_200() -> None:
-    net = ResNet8().eval()
-    x = torch.zeros(1, 1, 200, 200)
-    with torch.no_grad():
-        stem = net.conv1(x)
-        pooled = net.pool(stem)
-        maps = net.forward_frames(x)
-    assert stem.shape[-2:] == (100, 100) and pooled.shape[-2:] == (49, 49)
-    assert maps.shape == (1, 128, 7, 7)
-    assert net.feature_shape(6) == (6, 7, 7)
-    assert net.block1.bn1.eps == 1e-3 and net.block1.bn1.momentum == 0.01
-    assert (maps >= 0).all()  # DroNet's ReLU is applied to the returned maps
-    assert net.input_spec.channels == 1 and net.input_spec.mean == (0.0,)
-
-
-def test_dronet_parameter_count() -> None:
-    net = DroNet(in_channels=1)
-    trainable = sum(p.numel() for p in net.parameters())
-    bn_stats = sum(v.numel() for k, v in net.state_dict().items() if ".running_" in k)
-    # Keras counts BN moving mean/variance as (non-trainable) parameters: 321,634 in the file.
-    assert trainable + bn_stats == 321_634
-    assert trainable == 320_930
-    assert net.steering.in_features == 6272
-
-
-def test_dronet_flattens_in_hwc_order() -> None:
-    net = DroNet().eval()
-    x = torch.rand(2, 1, 200, 200)
-    c, i, j = 5, 2, 3
-    with torch.no_grad():
-        net.collision.weight.zero_()
-        net.collision.bias.zero_()
-        net.collision.weight[0, (i * 7 + j) * 128 + c] = 1.0  # Keras' H, W, C index
-        steering, collision = net(x)
-        maps = net.backbone.forward_frames(x)
-    assert steering.shape == collision.shape == (2, 1)
-    torch.testing.assert_close(collision[:, 0], torch.sigmoid(maps[:, c, i, j]))
-
-
-def test_keras_names_match_published_weight_shapes() -> None:
-    h5py = pytest.importorskip("h5py")
-    if not DRONET_H5.is_file():
-        pytest.skip(f"DroNet weights not found at {DRONET_H5}")
-    net = DroNet()
-    modules = dict(net.named_modules())
-    total = 0
-    with h5py.File(DRONET_H5, "r") as f:
-        for torch_name, keras_name in KERAS_NAMES.items():
-            module = modules[torch_name if torch_name in modules else f"backbone.{torch_name}"]
-            group = f[keras_name][keras_name]
-            total += sum(group[k].size for k in group)
-            if "kernel:0" in group:
-                kernel = group["kernel:0"].shape
-                expected = tuple(module.weight.shape)
-                if module.weight.ndim == 4:  # Keras (kh, kw, in, out) vs PyTorch (out, in, kh, kw)
-                    expected = (expected[2], expected[3], expected[1], expected[0])
-                else:
-                    expected = expected[::-1]
-                assert kernel == expected, torch_name
-            else:
-                assert group["gamma:0"].shape == tuple(module.weight.shape), torch_name
-    assert total == 321_634
+@pytest.mark.parametrize("name", HEADS.names())
+def test_variance_and_interval_follow_has_variance(name: str) -> None:
+    head = HEADS.build(name, 10).eval()
+    assert isinstance(head.has_variance, bool)
+    prediction = head(torch.randn(4, 10))
+    if not head.has_variance:
+        with pytest.raises(NotImplementedError, match="has_variance is False"):
+            head.variance(prediction)
+        with pytest.raises(NotImplementedError, match="has_variance is False"):
+            head.interval(prediction)
+        return
+    variance = head.variance(prediction)
+    lo, hi = head.interval(prediction, level=0.8)
+    assert variance.shape == lo.shape == hi.shape == (4,)
+    assert (variance > 0).all() and (lo <= head.seconds(prediction)).all()
+    assert (head.seconds(prediction) <= hi).all()
+    with pytest.raises(ValueError, match=r"level must be in \(0, 1\)"):
+        head.interval(prediction, level=1.0)

@@ -1,8 +1,11 @@
-"""ttczoo.zoo by name: the repo's entries, loading, verification, refusals, downloads, the CLI."""
+"""ttczoo.zoo by name (``ttczoo/zoo/core.py``): the shipped entries, loading, verification,
+refusals, downloads, ``zoo:NAME`` weights and entries as configs. The ``zoo`` command is tested
+in tests/cli/test_zoo.py."""
 
 from __future__ import annotations
 
 import functools
+import os
 import pickle
 import shutil
 from pathlib import Path
@@ -15,24 +18,31 @@ import ttczoo.zoo
 from tests.zoo.helpers import (
     REPO_ZOO,
     TINY_ARCH,
+    TINY_MEAN,
+    dronet_h5,
+    flip_byte,
+    needs_dronet_h5,
     tiny_clip,
     tiny_net,
     write_tiny_entry,
 )
+from ttczoo.models import create_model
+from ttczoo.models.parts import BACKBONES
 from ttczoo.models.spec import _GRAY_WEIGHTS
-from ttczoo.registry import BACKBONES
+from ttczoo.models.weights import resolve_weights
+from ttczoo.publish import save_safetensors
 from ttczoo.zoo import ZooError
-from ttczoo.zoo.cli import main
 from ttczoo.zoo.core import (
-    _fit,
+    ARCHITECTURE_KEYS,
     build_model,
     cached_file,
+    entry_config,
+    entry_config_yaml,
     entry_file,
+    load_into,
     load_state,
-    zoo_architecture,
 )
 from ttczoo.zoo.manifest import read_manifest, validate, write_manifest
-from ttczoo.zoo.publish import save_safetensors
 from ttczoo.zoo.store import sha256_file
 
 REPO_MANIFESTS = {p.stem: read_manifest(p) for p in sorted(REPO_ZOO.glob("*.yaml"))}
@@ -41,6 +51,7 @@ SHIPPED = [
     for name, m in REPO_MANIFESTS.items()
     if m.file.get("path") and (REPO_ZOO / m.file["path"]).is_file()
 ]
+TTCNETS = [name for name, m in REPO_MANIFESTS.items() if m.kind == "ttcnet"]
 
 
 @pytest.fixture(autouse=True)
@@ -68,8 +79,10 @@ def repo_copy(zoo) -> Path:
 
 
 @functools.cache
-def built(name: str):
-    return build_model(REPO_MANIFESTS[name])
+def built_on_meta(name: str):
+    """The entry's architecture on the meta device: shapes, no memory, no file read."""
+    with torch.device("meta"):
+        return build_model(REPO_MANIFESTS[name])
 
 
 def _spec(model):
@@ -77,7 +90,7 @@ def _spec(model):
     return model.input_spec if hasattr(model, "input_spec") else model.backbone.input_spec
 
 
-# --- the repo's entries ---------------------------------------------------------------------
+# --- the shipped entries: zoo/*.yaml is the only copy of each manifest ------------------------
 
 
 def test_repo_zoo_is_listed() -> None:
@@ -86,32 +99,35 @@ def test_repo_zoo_is_listed() -> None:
     assert {"dronet", "msvgg16_concat6.nearcollision", "vgg16_voc.nearcollision"} <= set(
         REPO_MANIFESTS
     )
-    assert "dronet" in SHIPPED
+    assert {"dronet", "resnet8_concat6.synth", "resnet8_concat6_gaussian.synth"} <= set(SHIPPED)
 
 
-@pytest.mark.parametrize("name", ttczoo.zoo.list())
-def test_repo_manifest_is_valid_and_current(name) -> None:
+@pytest.mark.parametrize("name", sorted(REPO_MANIFESTS))
+def test_shipped_manifest_is_valid_and_current(name) -> None:
     manifest = ttczoo.zoo.info(name)
     assert manifest.source == REPO_ZOO / f"{name}.yaml"
     assert manifest.migrated_from is None
-    validate(manifest.data, manifest.source)
+    raw = yaml.safe_load(manifest.source.read_text())
+    assert raw["format_version"] == ttczoo.zoo.FORMAT_VERSION
+    assert validate(raw, manifest.source) == manifest.data  # as written, no migration
     assert (manifest.file.get("path") is not None) or manifest.needs_import or manifest.file["url"]
 
 
-@pytest.mark.parametrize("name", ttczoo.zoo.list())
-def test_repo_manifest_matches_its_architecture(name) -> None:
-    manifest, model = REPO_MANIFESTS[name], built(name)
+@pytest.mark.parametrize("name", sorted(REPO_MANIFESTS))
+def test_shipped_manifest_builds_on_meta_with_its_parameter_count(name) -> None:
+    manifest, model = REPO_MANIFESTS[name], built_on_meta(name)
+    assert all(p.is_meta for p in model.parameters())
     assert manifest.model["parameters"] == sum(p.numel() for p in model.parameters())
     spec = _spec(model)
     inp = manifest.input
     assert tuple(inp["image_size"]) == spec.image_size
+    assert manifest.model["backbone_args"]["image_size"] == spec.image_size[0]
     assert inp["channels"] == spec.channels
     assert inp["channel_order"] == ("rgb" if spec.channels == 3 else "gray")
     assert tuple(inp["mean"]) == pytest.approx(spec.mean, abs=1e-6)
     assert tuple(inp["std"]) == pytest.approx(spec.std, abs=1e-6)
     if manifest.kind == "ttcnet":
         assert model.num_frames == manifest.num_frames
-        assert float(model.target_mean) == pytest.approx(manifest.model["target_mean"])
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -123,6 +139,7 @@ def test_shipped_entry_loads_and_runs(name) -> None:
     h, w = manifest.image_size
     with torch.no_grad():
         if manifest.kind == "ttcnet":
+            assert float(model.target_mean) == pytest.approx(manifest.model["target_mean"])
             gen = torch.Generator().manual_seed(0)
             clip = torch.randint(0, 256, (1, manifest.num_frames, 3, h, w), generator=gen)
             seconds = model.seconds(model(clip.to(torch.uint8)))
@@ -148,6 +165,19 @@ def test_dronet_file_holds_the_published_values() -> None:
     assert entry_file("dronet") == REPO_ZOO / "dronet.safetensors"
 
 
+@needs_dronet_h5
+def test_shipped_dronet_is_dronets_h5_converted() -> None:
+    """zoo/dronet.safetensors holds exactly the tensors converted from the authors' .h5."""
+    from ttczoo.convert.dronet import load_dronet_h5
+
+    converted = load_dronet_h5(dronet_h5())
+    shipped = load_state(REPO_ZOO / "dronet.safetensors", "dronet")
+    assert converted.keys() == shipped.keys()
+    for key, value in shipped.items():
+        assert converted[key].dtype == value.dtype, key
+        assert torch.equal(converted[key], value), key
+
+
 @pytest.mark.parametrize("in_channels", [1, 3])
 def test_pretrained_zoo_dronet_gives_dronets_backbone(in_channels) -> None:
     dronet = ttczoo.zoo.load("dronet").backbone.state_dict()
@@ -161,18 +191,25 @@ def test_pretrained_zoo_dronet_gives_dronets_backbone(in_channels) -> None:
             value = value * torch.tensor(_GRAY_WEIGHTS).view(1, 3, 1, 1)
         assert torch.equal(state[key], value), key
     # And through create_model's backbone_args, as a config says it.
-    from ttczoo.models import create_model
-
     net = create_model(
         "resnet8",
         num_frames=2,
-        image_size=64,
-        backbone_args={"in_channels": 1, "pretrained": "zoo:dronet"},
+        backbone_args={"in_channels": 1, "image_size": 64, "pretrained": "zoo:dronet"},
     )
     assert torch.equal(net.backbone.block3.conv2.weight, dronet["block3.conv2.weight"])
 
 
-def test_unknown_name_lists_close_matches(capsys) -> None:
+def test_zoo_names_weights_wherever_weights_are_named() -> None:
+    """``zoo:NAME`` is a weights source: the verified local file of the entry."""
+    assert resolve_weights("zoo:dronet") == REPO_ZOO / "dronet.safetensors"
+    assert ttczoo.zoo.resolve_weights("dronet") == str(REPO_ZOO / "dronet.safetensors")
+    with pytest.raises(ZooError, match=r"unknown zoo entry 'dronett'; did you mean dronet\?"):
+        resolve_weights("zoo:dronett")
+    with pytest.raises(FileNotFoundError, match=r"weights not found: nofile.pt .*zoo:NAME"):
+        resolve_weights("nofile.pt")
+
+
+def test_unknown_name_lists_close_matches() -> None:
     with pytest.raises(ZooError, match=r"unknown zoo entry 'dronett'; did you mean dronet\?"):
         ttczoo.zoo.info("dronett")
     with pytest.raises(ZooError, match=r"did you mean msvgg16_concat6.nearcollision"):
@@ -184,10 +221,6 @@ def test_unknown_name_lists_close_matches(capsys) -> None:
         ttczoo.zoo.info("zzz")
     with pytest.raises(ZooError, match="unknown zoo entry"):
         BACKBONES.build("resnet8", pretrained="zoo:dronett")
-    with pytest.raises(
-        SystemExit, match=r"error: unknown zoo entry 'dronett'; did you mean dronet"
-    ):
-        main(["show", "dronett"])
 
 
 @pytest.mark.parametrize("bad", ["../zoo/dronet", "sub/dronet", ""])
@@ -204,13 +237,13 @@ def test_first_zoo_folder_wins(tmp_path, monkeypatch) -> None:
     write_tiny_entry(a, "x.tiny", seed=1)
     write_tiny_entry(b, "x.tiny", seed=2)
     write_tiny_entry(b, "y.tiny", seed=3)
-    monkeypatch.setenv("TTCZOO_ZOO_DIR", f"{a}{__import__('os').pathsep}{b}")
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", f"{a}{os.pathsep}{b}")
     assert ttczoo.zoo.list() == ["x.tiny", "y.tiny"]
     assert ttczoo.zoo.info("x.tiny").source == a / "x.tiny.yaml"
     assert ttczoo.zoo.manifests()["x.tiny"].source == a / "x.tiny.yaml"
 
 
-def test_a_broken_manifest_is_skipped_by_name_not_fatal(tmp_path, monkeypatch, capsys) -> None:
+def test_a_broken_manifest_is_skipped_by_name_not_fatal(tmp_path, monkeypatch) -> None:
     write_tiny_entry(tmp_path, "x.tiny", seed=1)
     (tmp_path / "y.broken.yaml").write_text("name: y.broken\n")
     monkeypatch.setenv("TTCZOO_ZOO_DIR", str(tmp_path))
@@ -218,14 +251,10 @@ def test_a_broken_manifest_is_skipped_by_name_not_fatal(tmp_path, monkeypatch, c
         assert ttczoo.zoo.list() == ["x.tiny"]
     with pytest.raises(ZooError, match=r"y\.broken\.yaml.*missing field"):
         ttczoo.zoo.manifests(strict=True)
-    main(["list"])  # lists the rest, one line on stderr
-    out, err = capsys.readouterr()
-    assert "x.tiny" in out and "y.broken" not in out
-    assert err.strip().startswith("warning: skipped manifest") and "y.broken.yaml" in err
     skipped = []
     assert list(ttczoo.zoo.manifests(skipped=skipped)) == ["x.tiny"] and len(skipped) == 1
-    with pytest.raises(SystemExit, match=r"y\.broken\.yaml"):  # verify and table are strict
-        main(["verify"])
+    with pytest.raises(ZooError, match=r"y\.broken\.yaml.*missing field"):  # verify is strict
+        ttczoo.zoo.verify()
     with pytest.raises(ZooError, match="unknown zoo entry|missing field"):
         ttczoo.zoo.info("y.broken")
 
@@ -245,7 +274,7 @@ def test_an_installed_wheel_finds_its_shipped_zoo(tmp_path, monkeypatch) -> None
 
 def test_the_wheel_carries_every_shipped_zoo_file() -> None:
     tomllib = pytest.importorskip("tomllib")
-    root = Path(__file__).resolve().parents[2]
+    root = REPO_ZOO.parent
     data_files = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
         "data-files"
     ]
@@ -262,7 +291,7 @@ def test_a_broken_first_copy_keeps_its_name_everywhere(tmp_path, monkeypatch) ->
     a.mkdir(), b.mkdir()
     write_tiny_entry(b, "x.tiny", seed=2)
     (a / "x.tiny.yaml").write_text("name: x.tiny\n")  # first folder, broken
-    monkeypatch.setenv("TTCZOO_ZOO_DIR", f"{a}{__import__('os').pathsep}{b}")
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", f"{a}{os.pathsep}{b}")
     skipped = []
     assert ttczoo.zoo.manifests(skipped=skipped) == {} and "a/x.tiny.yaml" in skipped[0]
     with pytest.raises(ZooError, match="a/x.tiny.yaml"):  # the same file info() reads
@@ -280,15 +309,7 @@ def test_a_shipped_file_must_sit_beside_its_manifest(zoo, tmp_path) -> None:
         ttczoo.zoo.load("x.tiny")
 
 
-def test_show_and_add_print_a_null_metric_as_a_dash(zoo, capsys) -> None:
-    metrics = {"benchmark": "b@1", "split": "test", "samples": 4, "mae_s": None, "std_s": None}
-    metrics["buckets"] = {"0-1": {"mae_s": None, "samples": 4}}
-    write_tiny_entry(zoo, "x.tiny", metrics=metrics)
-    main(["show", "x.tiny"])
-    assert capsys.readouterr().out.rstrip().splitlines()[-1].split() == ["all", "4", "-"]
-
-
-def test_a_broken_import_record_is_reported_not_said_deleted(zoo, capsys) -> None:
+def test_a_broken_import_record_is_reported_not_said_deleted(zoo) -> None:
     shutil.copy2(REPO_ZOO / "vgg16_voc.nearcollision.yaml", zoo)
     manifest = ttczoo.zoo.info("vgg16_voc.nearcollision")
     target = cached_file(manifest)
@@ -298,6 +319,7 @@ def test_a_broken_import_record_is_reported_not_said_deleted(zoo, capsys) -> Non
     for content, message in (
         ('{"sha256": "abc"}', "unreadable"),
         ('{"sha256": "abc", "size": 16}', r"imported.json is unreadable .*'abc'"),
+        ("[1, 2]", r"imported.json is unreadable \(holds a list, not an object\)"),
     ):
         record.write_text(content)
         (row,) = [r for r in ttczoo.zoo.verify() if r[0] == "vgg16_voc.nearcollision"]
@@ -306,33 +328,13 @@ def test_a_broken_import_record_is_reported_not_said_deleted(zoo, capsys) -> Non
             ttczoo.zoo.entry_file("vgg16_voc.nearcollision")
 
 
-def test_list_into_a_closed_pipe_is_quiet(tmp_path) -> None:
-    import subprocess
-    import sys
-
-    code = "from ttczoo.zoo.cli import main; main(['list'])"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE
-    )
-    proc.stdout.close()  # the reader is gone before the table is written (`zoo list | head -0`)
-    err = proc.stderr.read().decode()
-    assert proc.wait(timeout=120) == 0, err
-    assert "BrokenPipe" not in err and "Traceback" not in err, err
-
-
 # --- hashes ---------------------------------------------------------------------------------
-
-
-def _flip_byte(path: Path, offset: int = -100) -> None:
-    data = bytearray(path.read_bytes())
-    data[offset] ^= 0xFF
-    path.write_bytes(bytes(data))
 
 
 def test_shipped_file_hash_mismatch_is_reported_not_deleted(repo_copy) -> None:
     shipped = repo_copy / "dronet.safetensors"
     expected = REPO_MANIFESTS["dronet"].file["sha256"]
-    _flip_byte(shipped)
+    flip_byte(shipped)
     found = sha256_file(shipped)
     with pytest.raises(ZooError) as err:
         ttczoo.zoo.load("dronet")
@@ -360,7 +362,7 @@ def test_bad_cached_copy_is_deleted_then_fetched_again(zoo, tmp_path) -> None:
     cached = cached_file(manifest)
     cached.parent.mkdir(parents=True)
     shutil.copy2(source, cached)
-    _flip_byte(cached)
+    flip_byte(cached)
     bad = sha256_file(cached)
     # Without downloads the bad copy is an error, and deleted.
     with pytest.raises(ZooError) as err:
@@ -368,8 +370,8 @@ def test_bad_cached_copy_is_deleted_then_fetched_again(zoo, tmp_path) -> None:
     assert f"expected sha256 {data['file']['sha256']}, found {bad}" in str(err.value)
     assert not cached.exists()
     shutil.copy2(source, cached)
-    _flip_byte(cached)
-    net = ttczoo.zoo.load("x.tiny")  # the bad copy is replaced from the entry's URL at once
+    flip_byte(cached)
+    net = ttczoo.zoo.load("x.tiny", progress=False)  # the bad copy is replaced from the URL
     assert sha256_file(cached) == data["file"]["sha256"]
     assert torch.equal(net.head.layers[1].weight, state["head.layers.1.weight"])
 
@@ -400,8 +402,26 @@ def test_pickled_file_is_refused_unopened(zoo, monkeypatch, zipfile) -> None:
     data["file"].update(sha256=sha256_file(weights), size=weights.stat().st_size)
     write_manifest(data, zoo / "x.tiny.yaml")
     _no_unpickling(monkeypatch)
-    with pytest.raises(ZooError, match=r"is a pickled file \(torch.save\), not safetensors"):
+    with pytest.raises(ZooError) as err:
         ttczoo.zoo.load("x.tiny")
+    message = str(err.value)
+    assert message.startswith("zoo entry 'x.tiny': ")
+    assert f"{weights} is a pickled file (torch.save) named .safetensors" in message
+    assert "zoo files are never unpickled" in message and "zoo add" in message
+
+
+def test_load_state_reads_safetensors_only(tmp_path, monkeypatch) -> None:
+    state = {"w": torch.arange(4.0), "n": torch.tensor(3)}
+    path = tmp_path / "w.safetensors"
+    save_safetensors(state, path)
+    loaded = load_state(path, "x.tiny")
+    assert isinstance(loaded, dict) and loaded.keys() == state.keys()
+    assert all(torch.equal(loaded[k], v) and loaded[k].dtype == v.dtype for k, v in state.items())
+    other = tmp_path / "w.pt"
+    torch.save(state, other)
+    _no_unpickling(monkeypatch)
+    with pytest.raises(ZooError, match=rf"zoo entry 'x.tiny': {other} is not a .safetensors file"):
+        load_state(other, "x.tiny")
 
 
 def test_garbage_file_is_not_safetensors(zoo, monkeypatch) -> None:
@@ -427,28 +447,31 @@ def test_safetensors_whose_header_length_looks_like_pickle(tmp_path) -> None:
             break
     else:
         pytest.fail("no padding gave a header length ending in 0x80")
-    loaded, metadata = load_state(path, "x.tiny")
-    assert torch.equal(loaded["w"], state["w"]) and metadata["pad"].startswith("x")
+    loaded = load_state(path, "x.tiny")
+    assert loaded.keys() == {"w"} and torch.equal(loaded["w"], state["w"])
 
 
-def _entry_with_state(zoo: Path, state: dict) -> None:
+def _entry_with_state(zoo: Path, state: dict) -> Path:
     data, _ = write_tiny_entry(zoo, "x.tiny")
-    sha, size = save_safetensors(state, zoo / "x.tiny.safetensors")
+    weights = zoo / "x.tiny.safetensors"
+    sha, size = save_safetensors(state, weights)
     data["file"].update(sha256=sha, size=size)
     write_manifest(data, zoo / "x.tiny.yaml")
+    return weights
 
 
 def test_tensors_of_the_wrong_shape_are_named(zoo) -> None:
     state = tiny_net().state_dict()
-    state["head.layers.1.weight"] = torch.zeros(9, state["head.layers.1.weight"].shape[1])
-    _entry_with_state(zoo, state)
+    width = state["head.layers.1.weight"].shape[1]
+    state["head.layers.1.weight"] = torch.zeros(9, width)
+    weights = _entry_with_state(zoo, state)
     with pytest.raises(ZooError) as err:
         ttczoo.zoo.load("x.tiny")
-    message = str(err.value)
-    assert "does not fit the manifest's architecture" in message
-    assert "resnet8 + concat + regression, 2 frames" in message
-    width = state["head.layers.1.weight"].shape[1]
-    assert f"head.layers.1.weight: architecture (8, {width}), file (9, {width})" in message
+    what = "ttcnet resnet8 + concat + regression, 2 frames"
+    assert str(err.value) == (
+        f"zoo entry 'x.tiny': {weights} does not fit {what}: shape mismatch: "
+        f"'head.layers.1.weight': file (9, {width}), {what} (8, {width})"
+    )
 
 
 def test_missing_and_extra_keys_are_named(zoo) -> None:
@@ -459,24 +482,33 @@ def test_missing_and_extra_keys_are_named(zoo) -> None:
     with pytest.raises(ZooError) as err:
         ttczoo.zoo.load("x.tiny")
     message = str(err.value)
-    assert "missing in the file: backbone.conv1.weight" in message
-    assert "not in the architecture: extra.weight" in message
-    assert "(and more)" not in message
+    assert "missing in the file: backbone.conv1.weight |" in message
+    assert message.endswith("not in ttcnet resnet8 + concat + regression, 2 frames: extra.weight")
+    assert "more)" not in message
 
 
 def test_long_key_lists_are_cut_and_say_so(tmp_path) -> None:
-    manifest = read_manifest(REPO_ZOO / "dronet.yaml")
+    manifest = REPO_MANIFESTS["dronet"]
     model = build_model(manifest)
     state = model.state_dict()
-    keys = sorted(state)
+    keys = [k for k in state if not k.endswith("num_batches_tracked")]  # counters may be absent
     for key in keys[:9]:  # nine missing, one unexpected: the missing list is cut at eight
         del state[key]
     state["extra.weight"] = torch.zeros(1)
     with pytest.raises(ZooError) as err:
-        _fit(model, state, manifest, tmp_path / "w.safetensors")
+        load_into(model, state, manifest, tmp_path / "w.safetensors")
     message = str(err.value)
-    assert keys[7] in message and keys[8] not in message
-    assert message.endswith("(and more)")
+    assert message.startswith(f"zoo entry 'dronet': {tmp_path / 'w.safetensors'} does not fit")
+    assert f"{keys[7]} (and 1 more) | not in dronet resnet8: extra.weight" in message
+    assert keys[8] not in message
+
+
+def test_load_into_fills_every_tensor(tmp_path) -> None:
+    manifest = read_manifest(REPO_ZOO / "dronet.yaml")
+    model = build_model(manifest)
+    state = ttczoo.zoo.load("dronet").state_dict()
+    load_into(model, state, manifest, tmp_path / "w.safetensors")
+    assert all(torch.equal(v, state[k]) for k, v in model.state_dict().items())
 
 
 # --- downloads ------------------------------------------------------------------------------
@@ -521,8 +553,6 @@ def test_offline_url_entry_not_cached(zoo, monkeypatch) -> None:
     assert f"download {url} and put it at {target}" in message
     assert "python -m ttczoo zoo get x.tiny" in message
     assert not target.exists()
-    with pytest.raises(SystemExit, match="TTCZOO_OFFLINE"):
-        main(["get", "x.tiny", "--no-progress"])
 
 
 # --- verify ---------------------------------------------------------------------------------
@@ -534,8 +564,8 @@ def test_verify_statuses(repo_copy, tmp_path) -> None:
     write_tiny_entry(repo_copy, "c.missing", url_source=tmp_path / "src" / "c.safetensors")
     ttczoo.zoo.get("a.ok", progress=False)
     bad = ttczoo.zoo.get("b.bad", progress=False)
-    _flip_byte(bad)
-    _flip_byte(repo_copy / "dronet.safetensors")
+    flip_byte(bad)
+    flip_byte(repo_copy / "dronet.safetensors")
     rows = {name: (path, status) for name, path, status in ttczoo.zoo.verify()}
     assert sorted(rows) == ttczoo.zoo.list()
     assert rows["a.ok"] == (cached_file(ttczoo.zoo.info("a.ok")), "ok")
@@ -545,142 +575,94 @@ def test_verify_statuses(repo_copy, tmp_path) -> None:
     assert rows["dronet"][0] == repo_copy / "dronet.safetensors"
     assert rows["dronet"][1].startswith("BAD: ") and (repo_copy / "dronet.safetensors").is_file()
     assert rows["msvgg16_concat6.nearcollision"] == (None, "missing")
-    with pytest.raises(SystemExit, match="^1 file"):
-        main(["verify"])  # b.bad is gone now (missing); the shipped dronet is still bad
+    # Again: b.bad is missing now; the shipped dronet is still bad.
+    rows = {name: status for name, _, status in ttczoo.zoo.verify()}
+    assert rows["b.bad"] == "missing" and rows["dronet"].startswith("BAD: ")
 
 
-def test_verify_all_ok_prints_every_entry(capsys) -> None:
-    main(["verify"])
-    out = capsys.readouterr().out.splitlines()
-    assert len(out) == len(ttczoo.zoo.list())
-    dronet = next(line for line in out if line.startswith("dronet "))
-    assert " ok " in dronet and str(REPO_ZOO / "dronet.safetensors") in dronet
-    assert any(line.startswith("vgg16_voc.nearcollision ") and "missing" in line for line in out)
+def test_verify_of_the_shipped_zoo_is_all_ok_or_missing() -> None:
+    rows = {name: (path, status) for name, path, status in ttczoo.zoo.verify()}
+    assert sorted(rows) == ttczoo.zoo.list()
+    for name in SHIPPED:
+        assert rows[name] == (REPO_ZOO / f"{name}.safetensors", "ok")
+    assert rows["vgg16_voc.nearcollision"] == (None, "missing")  # nothing imported yet
 
 
-# --- a whole TTCNet from the zoo in a TTCModule ---------------------------------------------
+# --- a zoo entry is a config ----------------------------------------------------------------
 
 
-def _given(**overrides):
-    from ttczoo.module import _DEFAULTS
-
-    keys = ("backbone", "backbone_args", "fuser", "fuser_args", "head", "head_args")
-    given = {k: _DEFAULTS.get(k) for k in (*keys, "num_frames", "image_size", "horizon_s")}
-    given.update(overrides)
-    return given, _DEFAULTS
-
-
-def test_zoo_architecture_takes_the_entrys(zoo) -> None:
+def test_entry_config_is_the_architecture_and_its_weights(zoo) -> None:
     write_tiny_entry(zoo, "x.tiny")
-    given, defaults = _given()
-    manifest, arch = zoo_architecture("x.tiny", given, defaults)
-    assert manifest.name == "x.tiny"
-    assert {k: arch[k] for k in TINY_ARCH} == TINY_ARCH
-    assert arch["num_frames"] == 2 and arch["image_size"] == 32 and arch["target_mean"] == 2.5
-    # Giving the entry's own values is no conflict.
-    given, defaults = _given(num_frames=2, backbone_args={"in_channels": 3}, image_size=32)
-    assert zoo_architecture("x.tiny", given, defaults)[1] == arch
+    config = entry_config("x.tiny")
+    assert config == {"model": {**TINY_ARCH, "init_weights": "zoo:x.tiny"}}
+    assert list(config["model"])[:-1] == [k for k in ARCHITECTURE_KEYS]
+    assert entry_config(ttczoo.zoo.info("x.tiny")) == config  # by name or by manifest
+    text = entry_config_yaml("x.tiny")
+    assert text.startswith("# zoo entry x.tiny: tiny test entry x.tiny\n")
+    assert yaml.safe_load(text) == config
 
 
-@pytest.mark.parametrize(
-    ("key", "value", "entry"),
-    [
-        ("backbone", "vgg16", "'resnet8'"),
-        ("num_frames", 5, "2"),
-        ("image_size", 64, "32"),
-        ("fuser_args", {"reduced_channels": 8}, "{'reduced_channels': 4}"),
-        ("horizon_s", 4.0, "6.0"),
-    ],
-)
-def test_zoo_architecture_conflicts_are_named(zoo, key, value, entry) -> None:
-    write_tiny_entry(zoo, "x.tiny")
-    given, defaults = _given(**{key: value})
-    with pytest.raises(ValueError, match="conflicts with zoo entry") as err:
-        zoo_architecture("x.tiny", given, defaults)
-    assert f"model.{key}={value!r}" in str(err.value)
-    assert f"({key}={entry})" in str(err.value)
+@pytest.mark.parametrize("name", TTCNETS)
+def test_every_shipped_ttcnet_is_a_config(name) -> None:
+    model = entry_config(name)["model"]
+    m = REPO_MANIFESTS[name].model
+    assert model == {**{k: m[k] for k in ARCHITECTURE_KEYS}, "init_weights": f"zoo:{name}"}
+    assert "target_mean" not in model and "parameters" not in model  # the weights say those
 
 
 @pytest.mark.parametrize("name", ["dronet", "vgg16_voc.nearcollision"])
-def test_zoo_architecture_needs_a_ttcnet(name) -> None:
-    given, defaults = _given()
-    with pytest.raises(ZooError, match=rf"not a whole TTCNet.*pretrained: zoo:{name}"):
-        zoo_architecture(name, given, defaults)
+def test_entry_config_needs_a_ttcnet(name) -> None:
+    for call in (entry_config, entry_config_yaml):
+        with pytest.raises(ZooError, match=rf"not a whole TTCNet.*pretrained: zoo:{name}"):
+            call(name)
 
 
-def test_ttcmodule_from_zoo(zoo) -> None:
+def test_ttcmodule_of_an_entry_config_is_the_entry(zoo) -> None:
     from ttczoo.module import TTCModule
 
     _, state = write_tiny_entry(zoo, "x.tiny")
-    module = TTCModule.from_zoo("x.tiny")
-    assert module.zoo_origin == "x.tiny" and module.hparams["zoo"] is None
-    assert module.hparams["num_frames"] == 2 and module.target_mean == 2.5
-    for key, value in state.items():
-        assert torch.equal(module.net.state_dict()[key], value), key
-    with pytest.raises(ValueError, match="model.num_frames=3 conflicts"):
-        TTCModule(zoo="x.tiny", num_frames=3)
+    module = TTCModule(**entry_config("x.tiny")["model"])
+    assert module.hparams["init_weights"] == "zoo:x.tiny" and module.hparams["num_frames"] == 2
+    assert module.target_mean == TINY_MEAN  # from the weights: no target_mean in the config
+    for key, value in module.net.state_dict().items():
+        assert torch.equal(value, state[key]), key
+    module.eval()
+    net = ttczoo.zoo.load("x.tiny")
+    clip = tiny_clip()
+    with torch.no_grad():
+        torch.testing.assert_close(module.net(clip), net(clip), rtol=0, atol=0)
+    # An explicit target mean wins over the weights'.
+    assert TTCModule(**entry_config("x.tiny")["model"], target_mean=1.5).target_mean == 1.5
 
 
-# --- CLI ------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ({"num_frames": 3}, "head.layers.1.weight"),  # concat over frames: a wider head
+        ({"head_args": {"hidden_features": 16}}, "head.layers.1.weight"),
+        ({"fuser_args": {"reduced_channels": 8}}, "fuser.conv.weight"),
+    ],
+)
+def test_an_override_the_weights_do_not_fit_is_named(zoo, override, key) -> None:
+    from ttczoo.module import TTCModule
+
+    write_tiny_entry(zoo, "x.tiny")
+    config = {**entry_config("x.tiny")["model"], **override}
+    with pytest.raises(
+        ValueError, match=r"^zoo:x.tiny does not fit this TTCNet: shape mismatch: "
+    ) as err:
+        TTCModule(**config)
+    assert f"'{key}': file " in str(err.value)
 
 
-def test_cli_list(capsys) -> None:
-    main(["list"])
-    out = capsys.readouterr().out.splitlines()
-    assert out[0].split()[:3] == ["entry", "kind", "frames"]
-    rows = {line.split()[0]: line for line in out[2:]}
-    assert sorted(rows) == ttczoo.zoo.list()
-    assert "shipped" in rows["dronet"] and "320,930" in rows["dronet"]
-    assert "import" in rows["msvgg16_concat6.nearcollision"]
-    assert " 6 " in rows["msvgg16_concat6.nearcollision"]
+def test_an_override_without_weights_is_fine(zoo) -> None:
+    from ttczoo.module import TTCModule
 
-
-def test_cli_show(capsys) -> None:
-    main(["show", "dronet"])
-    out = capsys.readouterr().out
-    assert out.startswith(f"# {REPO_ZOO / 'dronet.yaml'}\n")
-    assert yaml.safe_load(out.split("\nfile: ")[0]) == REPO_MANIFESTS["dronet"].data
-    assert f"file: {REPO_ZOO / 'dronet.safetensors'} (sha256 verified)" in out
-
-
-def test_cli_show_metrics_buckets(zoo, capsys) -> None:
-    metrics = {
-        "benchmark": "ttc-synth",
-        "split": "test",
-        "samples": 40,
-        "mae_s": 0.75,
-        "buckets": {"0-1": {"mae_s": 0.5, "samples": 30}, "1-2": {"mae_s": None, "samples": 0}},
-    }
-    write_tiny_entry(zoo, "x.tiny", metrics=metrics)
-    main(["show", "x.tiny"])
-    out = capsys.readouterr().out
-    assert "test MAE by horizon bucket (ttc-synth, 40 windows)" in out
-    lines = out.splitlines()
-    assert lines[-3].split() == ["0-1", "30", "0.500"]
-    assert lines[-2].split() == ["1-2", "0", "-"]
-    assert lines[-1].split() == ["all", "40", "0.750"]
-
-
-def test_cli_show_import_entry_says_how(capsys) -> None:
-    main(["show", "vgg16_voc.nearcollision"])
-    out = capsys.readouterr().out
-    assert "file: not available locally" in out and "zoo import nearcollision" in out
-
-
-def test_cli_get(capsys) -> None:
-    main(["get", "dronet", "--no-progress"])
-    out = capsys.readouterr().out
-    assert out.strip() == f"dronet: {REPO_ZOO / 'dronet.safetensors'} (sha256 verified)"
-
-
-def test_cli_unknown_name() -> None:
-    for argv in (["get", "dronet2"], ["show", "dronet2"]):
-        with pytest.raises(SystemExit, match=r"^error: unknown zoo entry 'dronet2'; did you mean"):
-            main(argv)
-
-
-def test_python_m_ttczoo_zoo(capsys) -> None:
-    from ttczoo.cli import main as ttczoo_main
-
-    ttczoo_main(["zoo", "get", "dronet", "--no-progress"])
-    assert "dronet.safetensors (sha256 verified)" in capsys.readouterr().out
+    _, state = write_tiny_entry(zoo, "x.tiny")
+    config = entry_config("x.tiny")["model"]
+    config["head_args"] = {**config["head_args"], "dropout": 0.25}  # dropout has no tensors
+    module = TTCModule(**config)
+    assert module.hparams["head_args"]["dropout"] == 0.25
+    assert torch.equal(
+        module.net.state_dict()["head.layers.1.weight"], state["head.layers.1.weight"]
+    )

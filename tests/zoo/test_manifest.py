@@ -1,4 +1,5 @@
-"""Zoo manifests: validation messages, round trip, format versions, the format-1 migration."""
+"""Zoo manifests: validation messages, round trip, format versions, the format-1 and format-2
+migrations."""
 
 from __future__ import annotations
 
@@ -14,9 +15,12 @@ import ttczoo.zoo
 from tests.zoo.helpers import (
     FORMAT1_DIR,
     FORMAT1_NAME,
+    FORMAT2_DIR,
+    REPO_ZOO,
     TINY_ARCH,
     TINY_FRAMES,
     TINY_SIZE,
+    current_manifest,
     format1_state,
     tiny_clip,
     tiny_net,
@@ -28,43 +32,9 @@ from ttczoo.zoo.manifest import FORMAT_VERSION, migrate, read_manifest, validate
 from ttczoo.zoo.store import sha256_file
 
 FORMAT1_FILE = FORMAT1_DIR / f"{FORMAT1_NAME}.yaml"
+FORMAT2_NAMES = sorted(p.stem for p in FORMAT2_DIR.glob("*.yaml"))
 SOURCE = "zoo/x.tiny.yaml"
-
-
-def current() -> dict:
-    """A valid current-format ttcnet manifest (values need not match any file here)."""
-    return {
-        "format_version": FORMAT_VERSION,
-        "name": "x.tiny",
-        "description": "a tiny entry",
-        "kind": "ttcnet",
-        "model": {
-            **copy.deepcopy(TINY_ARCH),
-            "num_frames": 2,
-            "target_mean": 2.5,
-            "horizon_s": 6.0,
-            "parameters": 314677,
-        },
-        "input": {
-            "image_size": [32, 32],
-            "fps": 10.0,
-            "frame_stride": 1,
-            "channels": 3,
-            "channel_order": "rgb",
-            "mean": [0.0, 0.0, 0.0],
-            "std": [1.0, 1.0, 1.0],
-        },
-        "file": {
-            "path": "x.tiny.safetensors",
-            "sha256": "ab" * 32,
-            "size": 10,
-            "format": "safetensors",
-        },
-        "trained_on": {"data": "nothing"},
-        "metrics": {"benchmark": "b", "split": "test", "samples": 3, "mae_s": 1.0},
-        "licence": "MIT",
-        "citation": "the tests",
-    }
+current = current_manifest
 
 
 REQUIRED = [
@@ -200,6 +170,29 @@ def test_bad_kind() -> None:
     with pytest.raises(
         ZooError, match=r"'kind' must be one of ttcnet, backbone, dronet, got 'gan'"
     ):
+        validate(data, SOURCE)
+
+
+def test_the_image_size_is_a_backbone_argument_and_agrees_with_the_input() -> None:
+    data = current()
+    assert data["model"]["backbone_args"]["image_size"] == data["input"]["image_size"][0]
+    data["model"]["backbone_args"]["image_size"] = 64
+    with pytest.raises(
+        ZooError,
+        match=rf"^manifest {SOURCE}: 'model.backbone_args.image_size' is 64 but "
+        r"'input.image_size' says 32$",
+    ):
+        validate(data, SOURCE)
+    data["input"]["image_size"] = 64  # a square side said once is as good as [H, W]
+    validate(data, SOURCE)
+    del data["model"]["backbone_args"]["image_size"]  # a backbone of one fixed size need not
+    validate(data, SOURCE)
+
+
+def test_backbone_args_must_be_a_mapping() -> None:
+    data = current()
+    data["model"]["backbone_args"] = ["in_channels", 3]
+    with pytest.raises(ZooError, match=r"'model.backbone_args' must be a mapping, got \["):
         validate(data, SOURCE)
 
 
@@ -376,7 +369,7 @@ def test_current_manifest_without_version_says_so(tmp_path) -> None:
     path = tmp_path / "x.tiny.yaml"
     path.write_text(yaml.safe_dump(data))
     with pytest.raises(
-        ZooError, match=r"no format_version, so it was read as format 1.*version: 2"
+        ZooError, match=rf"no format_version, so it was read as format 1.*version: {FORMAT_VERSION}"
     ):
         read_manifest(path)
 
@@ -406,15 +399,6 @@ def test_format1_entry_loads(format1_zoo) -> None:
         assert torch.equal(net.state_dict()[key], value), key
 
 
-def test_format1_shown_as_current_format(format1_zoo, capsys) -> None:
-    from ttczoo.zoo.cli import main
-
-    main(["show", FORMAT1_NAME])
-    out = capsys.readouterr().out
-    assert "read from format 1, shown in the current format" in out
-    assert f"format_version: {FORMAT_VERSION}" in out and "sha256 verified" in out
-
-
 def test_format1_wrong_weights_are_refused(tmp_path, monkeypatch) -> None:
     """The fixture's hash is checked: other weights in the cache are rejected and deleted."""
     zoo = tmp_path / "zoo"
@@ -426,3 +410,56 @@ def test_format1_wrong_weights_are_refused(tmp_path, monkeypatch) -> None:
     with pytest.raises(ZooError, match="expected sha256 157a5b01"):
         ttczoo.zoo.load(FORMAT1_NAME)
     assert not target.exists()
+
+
+# --- format 2 ------------------------------------------------------------------------------
+#
+# tests/zoo/fixtures/format2 holds the shipped manifests as they were in format 2, when the image
+# size was said in `input` only; format 3 also gives it to the backbone (`backbone_args`).
+
+
+@pytest.mark.parametrize("name", FORMAT2_NAMES)
+def test_format2_migrates_to_the_shipped_format3_manifest(name) -> None:
+    raw = yaml.safe_load((FORMAT2_DIR / f"{name}.yaml").read_text())
+    assert raw["format_version"] == 2
+    assert "image_size" not in (raw["model"].get("backbone_args") or {})
+    old = read_manifest(FORMAT2_DIR / f"{name}.yaml")
+    assert old.migrated_from == 2
+    shipped = read_manifest(REPO_ZOO / f"{name}.yaml")
+    assert shipped.migrated_from is None
+    assert old.data == shipped.data
+    assert list(old.data)[0] == "format_version"
+    assert old.model["backbone_args"]["image_size"] == old.input["image_size"][0]
+
+
+def test_format2_migration_keeps_the_other_backbone_args_and_an_int_size() -> None:
+    data = current()
+    data["format_version"] = 2
+    data["input"]["image_size"] = 48  # a square side, not [H, W]
+    data["model"]["backbone_args"] = {"in_channels": 3}
+    migrated, version = migrate(data, SOURCE)
+    assert version == 2 and migrated["format_version"] == FORMAT_VERSION
+    assert migrated["model"]["backbone_args"] == {"in_channels": 3, "image_size": 48}
+    assert data["model"]["backbone_args"] == {"in_channels": 3}  # the input is not changed
+    for missing in (None, "absent"):
+        if missing is None:
+            data["model"]["backbone_args"] = None
+        else:
+            del data["model"]["backbone_args"]
+        assert migrate(data, SOURCE)[0]["model"]["backbone_args"] == {"image_size": 48}
+
+
+def test_format2_entry_loads_as_the_shipped_one(tmp_path, monkeypatch) -> None:
+    """A format-2 manifest beside its file loads the same net as the shipped format-3 entry."""
+    name = "resnet8_concat6.synth"
+    zoo = tmp_path / "zoo"
+    zoo.mkdir()
+    shutil.copy2(FORMAT2_DIR / f"{name}.yaml", zoo)
+    shutil.copy2(REPO_ZOO / f"{name}.safetensors", zoo)
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", str(zoo))
+    net = ttczoo.zoo.load(name)
+    assert net.zoo_manifest.migrated_from == 2 and net.input_spec.image_size == (64, 64)
+    monkeypatch.delenv("TTCZOO_ZOO_DIR")
+    shipped = ttczoo.zoo.load(name).state_dict()
+    assert net.state_dict().keys() == shipped.keys()
+    assert all(torch.equal(v, shipped[k]) for k, v in net.state_dict().items())

@@ -52,13 +52,13 @@ def _handler(state: _Files) -> type[BaseHTTPRequestHandler]:
                 self._headers({"Content-Length": str(len(body))})
                 self.wfile.write(body)
             elif mode == "truncated":
-                # Promise twice the body, send the body, hang up.
-                self._headers({"Content-Length": str(2 * len(body))})
-                self.wfile.write(body)
+                # Promise the whole body, send its first half, hang up.
+                self._headers({"Content-Length": str(len(body))})
+                self.wfile.write(body[: len(body) // 2])
             elif mode == "truncated_chunked":
                 # A chunk header promising more than follows makes http.client raise IncompleteRead.
                 self._headers({"Transfer-Encoding": "chunked"})
-                self.wfile.write(b"%x\r\n" % (2 * len(body)) + body)
+                self.wfile.write(b"%x\r\n" % len(body) + body[: len(body) // 2])
             else:
                 raise AssertionError(mode)
             self.wfile.flush()
@@ -103,8 +103,10 @@ def dest(home) -> Path:
     return home / ENTRY / "model.safetensors"
 
 
-def _parts(folder: Path) -> list[Path]:
-    return list(folder.glob("*.part-*")) if folder.exists() else []
+def _left_in(folder: Path, keep: Path | None = None) -> list[Path]:
+    """What is in ``folder`` besides ``keep``: a download leaves no ``.partial`` file (nor any
+    other) behind."""
+    return sorted(p for p in folder.iterdir() if p != keep) if folder.exists() else []
 
 
 # ---------------------------------------------------------------- helpers
@@ -183,7 +185,7 @@ def test_fetch_downloads_verifies_and_leaves_no_part_files(server, dest):
     out = fetch(server.url("/m.bin"), dest, sha256=BODY_SHA, entry=ENTRY, size=len(BODY))
     assert out == dest
     assert dest.read_bytes() == BODY
-    assert _parts(dest.parent) == []
+    assert _left_in(dest.parent, keep=dest) == []
     assert server.requests == ["/m.bin"]
 
 
@@ -202,7 +204,7 @@ def test_fetch_replaces_bad_existing_file(server, dest):
     fetch(server.url("/m.bin"), dest, sha256=BODY_SHA, entry=ENTRY, progress=False)
     assert dest.read_bytes() == BODY
     assert server.requests == ["/m.bin"]
-    assert _parts(dest.parent) == []
+    assert _left_in(dest.parent, keep=dest) == []
 
 
 def test_fetch_hash_mismatch_deletes_download(server, dest):
@@ -211,44 +213,79 @@ def test_fetch_hash_mismatch_deletes_download(server, dest):
     with pytest.raises(ZooError) as err:
         fetch(server.url("/m.bin"), dest, sha256=BODY_SHA, entry=ENTRY, progress=False)
     message = str(err.value)
-    assert f"entry {ENTRY}" in message and server.url("/m.bin") in message
+    assert message.startswith(f"zoo entry {ENTRY}: the file from {server.url('/m.bin')} is corrupt")
     assert BODY_SHA in message and hashlib.sha256(corrupt).hexdigest() in message
-    assert "deleted" in message
+    assert "the file was deleted" in message
     assert not dest.exists()
-    assert _parts(dest.parent) == []
+    assert _left_in(dest.parent, keep=dest) == []
+
+
+TRUNCATIONS = [
+    # Content-Length promises the whole file, half of it comes, the server hangs up.
+    pytest.param("truncated", id="content-length"),
+    # A chunk header promising more than follows: http.client raises IncompleteRead.
+    pytest.param("truncated_chunked", id="chunked"),
+]
+
+
+@pytest.mark.parametrize("mode", TRUNCATIONS)
+def test_fetch_truncated_download_fails_and_leaves_nothing(server, dest, mode):
+    server.files["/m.bin"] = (BODY, mode)
+    url = server.url("/m.bin")
+    with pytest.raises(ZooError) as err:
+        fetch(url, dest, sha256=BODY_SHA, entry=ENTRY, size=len(BODY), progress=False)
+    message = str(err.value)
+    assert ENTRY in message and url in message
+    assert not dest.exists()
+    assert _left_in(dest.parent) == []
 
 
 @pytest.mark.parametrize(
-    "mode, extra_size",
+    "mode",
     [
-        ("truncated", 0),  # Content-Length larger than the body
-        ("truncated_chunked", 0),  # http.client raises IncompleteRead
-        ("good", 100),  # complete per the server, short of the manifest size
+        pytest.param("truncated", id="content-length"),
+        pytest.param("truncated_chunked", id="chunked"),
     ],
 )
-def test_fetch_truncated_download_fails_and_leaves_nothing(server, dest, mode, extra_size):
+def test_fetch_truncated_download_says_so(server, dest, mode):
     server.files["/m.bin"] = (BODY, mode)
-    size = len(BODY) + extra_size if extra_size else None
-    with pytest.raises(ZooError, match=f"truncated download of {ENTRY}: got ") as err:
-        fetch(server.url("/m.bin"), dest, sha256=BODY_SHA, entry=ENTRY, size=size, progress=False)
-    assert server.url("/m.bin") in str(err.value)
+    url = server.url("/m.bin")
+    with pytest.raises(ZooError) as err:
+        fetch(url, dest, sha256=BODY_SHA, entry=ENTRY, size=len(BODY), progress=False)
+    message = str(err.value)
+    assert message.startswith(f"truncated download of {ENTRY} from {url}"), message
+    assert f"put it at {dest}" in message
+
+
+def test_fetch_complete_body_of_another_size_blames_the_manifest(server, dest):
+    """The server sent the whole file and its hash matches, but the manifest's size differs."""
+    server.files["/m.bin"] = (BODY, "good")
+    with pytest.raises(ZooError) as err:
+        fetch(
+            server.url("/m.bin"),
+            dest,
+            sha256=BODY_SHA,
+            entry=ENTRY,
+            size=len(BODY) + 100,
+            progress=False,
+        )
+    message = str(err.value)
+    assert f"expected {len(BODY) + 100} bytes, found {len(BODY)} bytes" in message
+    assert "the manifest is wrong" in message
     assert not dest.exists()
-    assert _parts(dest.parent) == []
-
-
-def test_fetch_truncated_reports_byte_counts(server, dest):
-    server.files["/m.bin"] = (BODY, "truncated")
-    with pytest.raises(ZooError, match=f"got {len(BODY)} of {2 * len(BODY)} bytes"):
-        fetch(server.url("/m.bin"), dest, sha256=BODY_SHA, entry=ENTRY, progress=False)
+    assert _left_in(dest.parent) == []
 
 
 def test_fetch_http_404(server, dest):
     with pytest.raises(ZooError, match="HTTP 404") as err:  # the tmp path holds "404" too
         fetch(server.url("/missing.bin"), dest, sha256=BODY_SHA, entry=ENTRY, progress=False)
+    assert f"could not download zoo entry {ENTRY} from {server.url('/missing.bin')}" in str(
+        err.value
+    )
     assert f"put it at {dest}" in str(err.value)
     assert server.requests == ["/missing.bin"]
     assert not dest.exists()
-    assert _parts(dest.parent) == []
+    assert _left_in(dest.parent, keep=dest) == []
 
 
 def test_fetch_unreachable_server_fails_fast(dest):
@@ -271,7 +308,7 @@ def test_fetch_stalled_server_times_out(server, dest):
         fetch(server.url("/m.bin"), dest, sha256=BODY_SHA, entry=ENTRY, timeout_s=0.3)
     assert time.monotonic() - start < 3.0
     assert not dest.exists()
-    assert _parts(dest.parent) == []
+    assert _left_in(dest.parent, keep=dest) == []
 
 
 # ---------------------------------------------------------------- offline and local sources
@@ -308,7 +345,7 @@ def test_fetch_local_source_works_offline(tmp_path, dest, monkeypatch, as_uri):
     url = source.as_uri() if as_uri else str(source)
     assert fetch(url, dest, sha256=BODY_SHA, entry=ENTRY, size=len(BODY)) == dest
     assert dest.read_bytes() == BODY
-    assert _parts(dest.parent) == []
+    assert _left_in(dest.parent, keep=dest) == []
 
 
 def test_fetch_local_source_hash_mismatch(tmp_path, dest):
@@ -317,7 +354,7 @@ def test_fetch_local_source_hash_mismatch(tmp_path, dest):
     with pytest.raises(ZooError, match="deleted"):
         fetch(source.as_uri(), dest, sha256=BODY_SHA, entry=ENTRY)
     assert not dest.exists()
-    assert _parts(dest.parent) == []
+    assert _left_in(dest.parent, keep=dest) == []
 
 
 def test_fetch_missing_local_source(tmp_path, dest):

@@ -1,4 +1,5 @@
-"""The zoo's tables: ``zoo list``, the README's zoo table, and keeping the README in sync."""
+"""The zoo's tables (``ttczoo/zoo/table.py``): ``zoo list``'s, the README's, and keeping the README
+in sync. The ``zoo table`` command is tested in tests/cli/test_zoo.py."""
 
 from __future__ import annotations
 
@@ -8,8 +9,7 @@ from pathlib import Path
 import pytest
 
 import ttczoo.zoo
-from tests.zoo.test_manifest import current
-from ttczoo.zoo.cli import main
+from tests.zoo.helpers import current_manifest as current
 from ttczoo.zoo.manifest import Manifest
 from ttczoo.zoo.table import (
     ZOO_TABLE_BEGIN,
@@ -119,22 +119,3 @@ def test_replace_readme_table() -> None:
 def test_replace_readme_table_needs_both_markers(text) -> None:
     with pytest.raises(ValueError, match=r"^docs/X.md: no zoo table markers"):
         replace_readme_table(text, "T", source="docs/X.md")
-
-
-def test_cli_table_write_and_check(tmp_path, capsys) -> None:
-    readme = tmp_path / "README.md"
-    readme.write_text(f"# X\n{ZOO_TABLE_BEGIN}\nstale\n{ZOO_TABLE_END}\n")
-    with pytest.raises(SystemExit, match="the zoo table is out of date; run zoo table --write"):
-        main(["table", "--check", str(readme)])
-    main(["table", "--write", str(readme)])
-    assert f"{readme}: zoo table updated" in capsys.readouterr().out
-    assert markdown_table(ttczoo.zoo.manifests()) in readme.read_text()
-    main(["table", "--check", str(readme)])
-    assert f"{readme}: zoo table up to date" in capsys.readouterr().out
-    main(["table"])
-    assert capsys.readouterr().out.strip() == markdown_table(ttczoo.zoo.manifests())
-    readme.write_text("no markers\n")
-    with pytest.raises(SystemExit, match=r"^error: .*no zoo table markers"):
-        main(["table", "--check", str(readme)])
-    with pytest.raises(SystemExit, match=r"^error: .*No such file"):
-        main(["table", "--write", str(tmp_path / "missing.md")])

@@ -1,10 +1,10 @@
 """Annotation of the near-collision dataset's raw recordings from LIDAR (Manglik et al. 2019).
 
-- :mod:`ttczoo.annotate.calibration`: K, the LIDAR→camera extrinsic, the two rigs as presets.
+- :mod:`ttczoo.data.calibration`: K, the LIDAR→camera extrinsic, the two rigs as presets.
 - :mod:`ttczoo.annotate.boxes`: the paper's box files, threshold + NMS, hand corrections.
 - :mod:`ttczoo.annotate.detectors`: OpenCV HOG (offline default) and torchvision Faster R-CNN.
 - :mod:`ttczoo.annotate.annotate`: distances per box, labels, raw ``.mat`` → ttczoo recordings.
-- :mod:`ttczoo.annotate.cli`: ``python -m ttczoo annotate ...``.
+- ``python -m ttczoo annotate ...`` is :mod:`ttczoo.cli.annotate`.
 
 Raw ``.mat`` reading lives in :mod:`ttczoo.data.mat`. This package never imports
 ``ttczoo.models``.
@@ -27,13 +27,13 @@ from ttczoo.annotate.boxes import (
     read_box_dir,
     read_box_file,
 )
-from ttczoo.annotate.calibration import PRESETS, Calibration, CalibrationError, load_calibration
 from ttczoo.annotate.detectors import (
     FasterRCNNDetector,
     HOGDetector,
     PersonDetector,
     make_detector,
 )
+from ttczoo.data.calibration import PRESETS, Calibration, CalibrationError, load_calibration
 
 __all__ = [
     "BOX_DISTANCE_RULES",

@@ -32,10 +32,11 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ttczoo.annotate.boxes import Corrections, filter_boxes, read_box_dir
-from ttczoo.annotate.calibration import Calibration
 from ttczoo.annotate.detectors import PersonDetector
+from ttczoo.data.calibration import Calibration
 from ttczoo.data.mat import RawRecording
 from ttczoo.data.recordings import RecordingWriter, is_complete_recording
+from ttczoo.task import FPS, NEAR_COLLISION_M
 
 __all__ = [
     "NEAR_COLLISION_M",
@@ -49,7 +50,6 @@ __all__ = [
 ]
 
 #: A person closer than this (horizontally, metres) makes a frame positive.
-NEAR_COLLISION_M = 1.0
 
 
 class AnnotationError(RuntimeError):
@@ -148,7 +148,7 @@ def annotate_recording(
     boxes: Sequence[np.ndarray] | None = None,
     detector: PersonDetector | None = None,
     image_size: int | None = None,
-    fps: float = 10.0,
+    fps: float = FPS,
     score_threshold: float | None = 0.8,
     nms_iou: float | None = 0.3,
     corrections: Corrections | None = None,

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ttczoo.annotate.mapping_file import read_mapping_file
+from ttczoo.data.mapping_file import read_mapping_file
 
 __all__ = [
     "BoxFileError",

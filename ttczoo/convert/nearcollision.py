@@ -26,13 +26,14 @@ import torch
 from torch import Tensor
 
 from ttczoo.models import TTCNet, create_model
+from ttczoo.models.weights import WeightLayout, load_weights, read_weights, unwrap_state_dict
 
 __all__ = [
     "IMAGE_SIZE",
     "convert_nearcollision",
     "load_nearcollision_file",
     "nearcollision_config",
-    "unwrap_state_dict",
+    "paper_layout",
 ]
 
 IMAGE_SIZE = 224
@@ -45,31 +46,6 @@ _PREFIX_MAP = (
     ("final_layer.1.", "head.layers.1."),
     ("final_layer.4.", "head.layers.4."),
 )
-# Target entries filled by the converter's arguments, not from the source state dict.
-_NOT_FROM_SOURCE = ("target_mean",)
-_WRAPPERS = ("state_dict", "model")
-
-
-def unwrap_state_dict(obj: Any, *, source: str = "checkpoint") -> dict[str, Tensor]:
-    """The tensors of a state dict, unwrapped from ``{"state_dict"|"model": ...}`` and with a
-    DataParallel ``module.`` prefix removed.
-
-    Raises:
-        ValueError: If ``obj`` holds no state dict of tensors.
-    """
-    while isinstance(obj, Mapping) and not any(isinstance(v, Tensor) for v in obj.values()):
-        inner = next((obj[k] for k in _WRAPPERS if isinstance(obj.get(k), Mapping)), None)
-        if inner is None:
-            break
-        obj = inner
-    if not isinstance(obj, Mapping) or not obj:
-        raise ValueError(f"{source}: expected a state dict of tensors, got {type(obj).__name__}")
-    state = {str(k): v for k, v in obj.items() if isinstance(v, Tensor)}
-    if not state:
-        raise ValueError(f"{source}: no tensors in the state dict (keys: {list(obj)[:8]})")
-    if all(k.startswith("module.") for k in state):
-        state = {k[len("module.") :]: v for k, v in state.items()}
-    return state
 
 
 def _get(state: Mapping[str, Tensor], key: str, source: str) -> Tensor:
@@ -126,6 +102,20 @@ def _target_key(source_key: str) -> str | None:
     return None
 
 
+def paper_layout(mean: float) -> WeightLayout:
+    """The paper's checkpoint as a TTCNet's weights: keys renamed, ``target_mean`` set to ``mean``.
+
+    A source key with no place keeps its name, so the strict check lists it as unexpected.
+    """
+
+    def convert(state: dict[str, Tensor], module) -> dict[str, Tensor]:
+        renamed = {(_target_key(k) or k): v for k, v in state.items()}
+        renamed["target_mean"] = torch.tensor(float(mean))  # not in the file: the labels' Mean
+        return renamed
+
+    return WeightLayout(what="the multi-stream VGG-16 layout", strict=True, convert=convert)
+
+
 def convert_nearcollision(
     state_dict: Mapping[str, Any],
     *,
@@ -145,8 +135,9 @@ def convert_nearcollision(
         The TTCNet in eval mode; ``net.seconds(net(clip))`` is the paper's prediction + Mean.
 
     Raises:
-        KeyError: If a source key has no target or a target key no source (all are listed).
-        ValueError: On a shape mismatch (key, expected, found) or inconsistent widths.
+        KeyError: If a key the widths are read from is missing.
+        ValueError: On keys that do not map (all are listed), a shape mismatch (key, both
+            shapes) or inconsistent widths.
     """
     state = unwrap_state_dict(state_dict, source=source)
     config = nearcollision_config(state, num_frames=num_frames, source=source)
@@ -155,35 +146,11 @@ def convert_nearcollision(
         "concat",
         "regression",
         num_frames=config["num_frames"],
-        image_size=IMAGE_SIZE,
+        backbone_args={"image_size": IMAGE_SIZE},
         fuser_args=config["fuser_args"],
         head_args=config["head_args"],
-        target_mean=float(mean),
     )
-    own = net.state_dict()
-    mapped: dict[str, Tensor] = {}
-    unused = []
-    for key, value in state.items():
-        target = _target_key(key)
-        if target is None or target not in own:
-            unused.append(key)
-        else:
-            mapped[target] = value
-    unfilled = sorted(set(own) - set(mapped) - set(_NOT_FROM_SOURCE))
-    if unused or unfilled:
-        raise KeyError(
-            f"{source}: keys do not match the multi-stream VGG-16 layout; source keys with no "
-            f"target: {unused or 'none'}; target keys with no source: {unfilled or 'none'}"
-        )
-    for target, value in mapped.items():
-        if tuple(value.shape) != tuple(own[target].shape):
-            src = next(k for k in state if _target_key(k) == target)
-            raise ValueError(
-                f"{source}: {src!r} (-> {target!r}) has shape {tuple(value.shape)}, expected "
-                f"{tuple(own[target].shape)}"
-            )
-    mapped = {k: v.to(own[k].dtype) for k, v in mapped.items()}
-    net.load_state_dict(mapped, strict=False)
+    load_weights(net, state, paper_layout(mean), source=source)
     return net.eval()
 
 
@@ -191,8 +158,5 @@ def load_nearcollision_file(
     path: str | Path, *, mean: float, num_frames: int | None = None
 ) -> TTCNet:
     """:func:`convert_nearcollision` of a checkpoint file (``torch.load(weights_only=True)``)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"near-collision checkpoint not found: {path}")
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    state = read_weights(path, what="the paper's multi-stream VGG-16")
     return convert_nearcollision(state, mean=mean, num_frames=num_frames, source=str(path))

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ttczoo.task import FPS
+
 __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
@@ -34,6 +36,7 @@ __all__ = [
     "RecordingWriter",
     "find_recordings",
     "is_complete_recording",
+    "read_label_csv",
 ]
 
 FORMAT = "ttczoo-recording"
@@ -94,7 +97,7 @@ class RecordingWriter:
         height: int,
         width: int,
         cameras: Sequence[str] = ("left",),
-        fps: float = 10.0,
+        fps: float = FPS,
         source: str = "",
         extra: dict | None = None,
     ) -> None:
@@ -219,42 +222,45 @@ def _write_labels(path: Path, labels: np.ndarray, min_distance: np.ndarray | Non
             writer.writerow(row)
 
 
-def _read_labels(path: Path, name: str) -> tuple[np.ndarray, np.ndarray | None]:
+def read_label_csv(path: Path | str) -> tuple[np.ndarray, np.ndarray | None]:
+    """Labels ``frame,near_collision[,min_distance_m]``, frames 0, 1, 2, … in order.
+
+    The one reader of label files: a recording's ``labels.csv`` and a video's ``<stem>.csv``.
+
+    Returns:
+        ``(near_collision uint8, min_distance_m float32 or None)``, one value per frame.
+
+    Raises:
+        RecordingError: A missing file, missing columns, or a bad row (its line named).
+    """
+    path = Path(path)
     if not path.is_file():
-        raise RecordingError(f"recording {name}: label file {path.name} is missing")
-    with open(path, newline="", encoding="utf-8-sig") as f:  # a BOM if edited in a spreadsheet
+        raise RecordingError(f"label file {path} is missing")
+    with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: a spreadsheet's BOM
         reader = csv.DictReader(f)
-        if reader.fieldnames is None or not {"frame", "near_collision"} <= set(reader.fieldnames):
-            raise RecordingError(
-                f"recording {name}: {path.name} needs columns 'frame,near_collision', "
-                f"found {reader.fieldnames}"
-            )
-        has_dist = "min_distance_m" in reader.fieldnames
+        fields = reader.fieldnames or []
+        if not {"frame", "near_collision"} <= set(fields):
+            raise RecordingError(f"{path}: needs columns 'frame,near_collision', found {fields}")
+        has_dist = "min_distance_m" in fields
         labels, dists = [], []
         for line, row in enumerate(reader, start=2):
             try:
                 frame, label = int(row["frame"]), int(row["near_collision"])
+                dist = row.get("min_distance_m") if has_dist else None
+                dists.append(float(dist) if dist not in (None, "") else np.nan)
             except (TypeError, ValueError):
-                raise RecordingError(
-                    f"recording {name}: {path.name} line {line}: cannot read {row}"
-                ) from None
+                raise RecordingError(f"{path} line {line}: cannot read {dict(row)}") from None
             if frame != len(labels):
                 raise RecordingError(
-                    f"recording {name}: {path.name} line {line}: frame {frame} out of order, "
-                    f"expected frame {len(labels)}"
+                    f"{path} line {line}: frame {frame} out of order, expected frame {len(labels)}"
                 )
             if label not in (0, 1):
                 raise RecordingError(
-                    f"recording {name}: {path.name} line {line}: near_collision must be 0 or 1"
+                    f"{path} line {line}: near_collision must be 0 or 1, got {label}"
                 )
             labels.append(label)
-            if has_dist:
-                value = row["min_distance_m"]
-                dists.append(float(value) if value not in ("", None) else np.nan)
-    return (
-        np.asarray(labels, dtype=np.uint8),
-        np.asarray(dists, dtype=np.float32) if has_dist else None,
-    )
+    dist_array = np.asarray(dists, dtype=np.float32) if has_dist else None
+    return np.asarray(labels, dtype=np.uint8), dist_array
 
 
 class Recording:
@@ -280,7 +286,7 @@ class Recording:
         self.num_frames = int(self.meta["num_frames"])
         self.height, self.width = int(self.meta["height"]), int(self.meta["width"])
         self.cameras: tuple[str, ...] = tuple(self.meta["cameras"])
-        self.labels, self.min_distance_m = _read_labels(self.path / LABELS, self.name)
+        self.labels, self.min_distance_m = read_label_csv(self.path / LABELS)
         if len(self.labels) != self.num_frames:
             raise RecordingError(
                 f"recording {self.name}: {LABELS} has {len(self.labels)} frames but "

@@ -22,7 +22,6 @@ parameters, so a second use costs nothing. A source without labels gets all-zero
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import math
@@ -37,8 +36,14 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
-from ttczoo.data.cache import ttczoo_home
-from ttczoo.data.recordings import Recording, RecordingWriter, is_complete_recording
+from ttczoo.cache import ttczoo_home
+from ttczoo.data.recordings import (
+    Recording,
+    RecordingWriter,
+    is_complete_recording,
+    read_label_csv,
+)
+from ttczoo.task import FPS
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -49,13 +54,12 @@ __all__ = [
     "ingest_video",
     "ingest_videos",
     "is_labelled",
-    "read_label_csv",
 ]
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg", ".wmv")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 IMAGE_FOLDER_LABELS = "labels.csv"
-DEFAULT_IMAGE_FPS = 10.0
+DEFAULT_IMAGE_FPS = FPS
 INGEST_VERSION = 1
 _CHUNK = 256  # frames copied from the spool per step
 
@@ -132,34 +136,6 @@ def find_video_sources(path: Path | str) -> list[VideoSource]:
     return sources
 
 
-def read_label_csv(path: Path | str) -> tuple[np.ndarray, np.ndarray | None]:
-    """Labels ``frame,near_collision[,min_distance_m]``, frames 0, 1, 2, … in order."""
-    path = Path(path)
-    with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: Excel's "CSV UTF-8" BOM
-        reader = csv.DictReader(f)
-        fields = reader.fieldnames or []
-        if not {"frame", "near_collision"} <= set(fields):
-            raise ValueError(f"{path}: needs columns 'frame,near_collision', found {fields}")
-        has_dist = "min_distance_m" in fields
-        labels, dists = [], []
-        for line, row in enumerate(reader, start=2):
-            try:
-                frame, label = int(row["frame"]), int(row["near_collision"])
-                dist = row.get("min_distance_m") if has_dist else None
-                dists.append(float(dist) if dist not in (None, "") else np.nan)
-            except (TypeError, ValueError):
-                raise ValueError(f"{path} line {line}: cannot read {dict(row)}") from None
-            if frame != len(labels):
-                raise ValueError(
-                    f"{path} line {line}: frame {frame} out of order, expected {len(labels)}"
-                )
-            if label not in (0, 1):
-                raise ValueError(f"{path} line {line}: near_collision must be 0 or 1, got {label}")
-            labels.append(label)
-    dist_array = np.asarray(dists, dtype=np.float32) if has_dist else None
-    return np.asarray(labels, dtype=np.uint8), dist_array
-
-
 def _decode(source: VideoSource) -> tuple[Iterator[np.ndarray], float, int]:
     """Frames (RGB) in order, the container fps (0 when unknown), the declared frame count."""
     if source.is_image_folder:
@@ -224,7 +200,7 @@ def is_labelled(recording: Recording) -> bool:
 def ingest_video(
     source: VideoSource | Path | str,
     *,
-    fps: float = 10.0,
+    fps: float = FPS,
     store_size: int = 112,
     source_fps: float | None = None,
     allow_truncated: bool = False,
@@ -261,7 +237,10 @@ def ingest_video(
     frames, container_fps, declared = _decode(source)
     rate = source_fps or (DEFAULT_IMAGE_FPS if source.is_image_folder else container_fps)
     if not rate or rate <= 0:
-        raise ValueError(f"{source.path}: the container gives no frame rate; pass video_fps")
+        raise ValueError(
+            f"{source.path}: the container gives no frame rate; give it as source_fps "
+            "(--data.source.source_fps)"
+        )
     labels = read_label_csv(source.labels) if source.labels is not None else None
     dest.parent.mkdir(parents=True, exist_ok=True)
     spool = dest.parent / f".spool-{uuid.uuid4().hex[:8]}.u8"
@@ -349,7 +328,7 @@ def _write(dest, spool, count, size, fps, near, dist, source, rate, decoded) -> 
 def ingest_videos(
     path: Path | str,
     *,
-    fps: float = 10.0,
+    fps: float = FPS,
     store_size: int = 112,
     source_fps: float | None = None,
     allow_truncated: bool = False,

@@ -16,10 +16,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ttczoo.task import FPS, HORIZON_S
+
 __all__ = ["WindowIndex", "build_windows", "ttc_targets"]
 
 
-def ttc_targets(labels: np.ndarray, *, horizon_s: float = 6.0, fps: float = 10.0) -> np.ndarray:
+def ttc_targets(
+    labels: np.ndarray, *, horizon_s: float = HORIZON_S, fps: float = FPS
+) -> np.ndarray:
     """Time to the next near collision seen from every frame.
 
     Args:
@@ -77,13 +81,8 @@ class WindowIndex:
         self, edges: Sequence[float] = (0, 1, 2, 3, 4, 5, 6)
     ) -> list[tuple[float, float, int]]:
         """Count of targets per bucket ``[lo, hi)`` (the last closed), as (lo, hi, count)."""
-        ttc = self.ttc_s[~np.isnan(self.ttc_s)]
-        rows = []
-        for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
-            last = k == len(edges) - 2
-            inside = (ttc >= lo) & ((ttc <= hi) if last else (ttc < hi))
-            rows.append((float(lo), float(hi), int(inside.sum())))
-        return rows
+        counts, _ = np.histogram(self.ttc_s[~np.isnan(self.ttc_s)], bins=np.asarray(edges))
+        return [(float(lo), float(hi), int(n)) for lo, hi, n in zip(edges[:-1], edges[1:], counts)]
 
 
 def build_windows(
@@ -91,8 +90,8 @@ def build_windows(
     *,
     num_frames: int = 6,
     frame_stride: int = 1,
-    horizon_s: float = 6.0,
-    fps: float = 10.0,
+    horizon_s: float = HORIZON_S,
+    fps: float = FPS,
     window_step: int = 1,
     with_targets_only: bool = True,
 ) -> WindowIndex:

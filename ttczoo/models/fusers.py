@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from torch import Tensor, nn
 
-from ttczoo.registry import FUSERS
+from ttczoo.models.parts import FUSERS
 
 __all__ = ["ConcatFuser", "Conv3dFuser", "Fuser", "LSTMFuser", "PoolFuser"]
 

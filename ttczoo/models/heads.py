@@ -26,7 +26,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ttczoo.registry import HEADS
+from ttczoo.models.parts import HEADS
+from ttczoo.task import HORIZON_S
 
 __all__ = ["BinsHead", "GaussianHead", "Head", "MLPHead", "RegressionHead"]
 
@@ -250,7 +251,7 @@ class BinsHead(MLPHead):
         hidden_features: int = 2048,
         dropout: float = 0.5,
         target_mean: float = 0.0,
-        horizon_s: float = 6.0,
+        horizon_s: float = HORIZON_S,
     ) -> None:
         if num_bins is None and bin_width_s > 0:
             num_bins = max(2, round(float(horizon_s) / bin_width_s))

@@ -10,6 +10,8 @@ multi-stream VGG-16 of Manglik et al. (IROS 2019), 24,426,321 parameters. The ne
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -17,8 +19,16 @@ from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import Backbone
 from ttczoo.models.heads import Head
+from ttczoo.models.parts import BACKBONES, FUSERS, HEADS
 from ttczoo.models.spec import InputSpec
-from ttczoo.registry import BACKBONES, FUSERS, HEADS
+from ttczoo.models.weights import (
+    LoadReport,
+    WeightLayout,
+    load_weights,
+    read_weights,
+    resolve_weights,
+)
+from ttczoo.task import HORIZON_S
 
 __all__ = ["TTCNet", "create_model", "list_models"]
 
@@ -94,6 +104,38 @@ class TTCNet(nn.Module):
         """Time to near-collision in seconds ``(B,)`` from a prediction of :meth:`forward`."""
         return self.head.seconds(prediction) + self.target_mean
 
+    def load_weights(self, weights: str | Path | Mapping[str, Tensor]) -> LoadReport:
+        """Load weights of the whole net; they must fit its architecture exactly.
+
+        Args:
+            weights: A TTCNet file (safetensors or a state dict), a TTCModule checkpoint (its
+                ``net.*`` keys), ``zoo:NAME``, or a state dict.
+
+        Raises:
+            FileNotFoundError: No such file (a weights source such as the zoo raises its own
+                error for a name it does not know).
+            ValueError: Keys or shapes that do not fit (named, with both shapes).
+        """
+        source = None if isinstance(weights, Mapping) else weights
+        state = (
+            dict(weights)
+            if isinstance(weights, Mapping)
+            else read_weights(resolve_weights(weights), what="TTCNet")
+        )
+        if any(k.startswith("net.") for k in state):  # a TTCModule's state dict (checkpoint)
+            state = {k[len("net.") :]: v for k, v in state.items() if k.startswith("net.")}
+        return load_weights(
+            self, state, WeightLayout(what="this TTCNet", strict=True), source=source
+        )
+
+    @torch.no_grad()
+    def set_target_mean(self, target_mean: float) -> None:
+        """Centre the targets on ``target_mean`` seconds (the net's and a head's own copy)."""
+        self.target_mean.fill_(float(target_mean))
+        head_mean = getattr(self.head, "target_mean", None)
+        if isinstance(head_mean, Tensor):
+            head_mean.fill_(float(target_mean))
+
     @torch.no_grad()
     def predict_seconds(self, clip: Tensor) -> Tensor:
         """``seconds(forward(clip))``, without gradients; call ``eval()`` first for inference."""
@@ -106,12 +148,11 @@ def create_model(
     head: str = "regression",
     *,
     num_frames: int = 6,
-    image_size: int | None = None,
     backbone_args: dict[str, Any] | None = None,
     fuser_args: dict[str, Any] | None = None,
     head_args: dict[str, Any] | None = None,
     target_mean: float = 0.0,
-    horizon_s: float | None = None,
+    horizon_s: float = HORIZON_S,
 ) -> TTCNet:
     """Build a TTCNet from registered part names, wiring the widths between them.
 
@@ -120,26 +161,20 @@ def create_model(
         fuser: Registered fuser name.
         head: Registered head name.
         num_frames: Frames per input window.
-        image_size: If given, passed to the backbone as ``image_size`` (overrides
-            ``backbone_args``).
-        backbone_args: Keyword arguments of the backbone factory.
-        fuser_args: Keyword arguments of the fuser, besides the wired in_channels, num_frames
-            and feature_size.
-        head_args: Keyword arguments of the head, besides the wired in_features (and
-            ``target_mean``, for a head whose factory takes one).
-        target_mean: Training mean of ``ttc_s`` in seconds; also passed to the head when its
-            factory has a ``target_mean`` parameter (``bins``).
-        horizon_s: The data's horizon, passed to a head whose factory has a ``horizon_s``
-            parameter (``bins`` sizes its bins by it); None leaves the head's default.
+        backbone_args: Keyword arguments of the backbone (its ``image_size``, ``pretrained``...);
+            the backbone's input spec is the net's.
+        fuser_args: Keyword arguments of the fuser, besides the wired ``in_channels``,
+            ``num_frames`` and ``feature_size``.
+        head_args: Keyword arguments of the head, besides the wired ``in_features`` (and
+            ``target_mean`` and ``horizon_s``, for a head whose factory takes them).
+        target_mean: Training mean of ``ttc_s`` in seconds (see :meth:`TTCNet.set_target_mean`).
+        horizon_s: The task's horizon, for heads that size themselves by it (``bins``).
 
     Raises:
         UnknownPartError: For an unregistered name (the message lists the registered ones).
         TypeError: For a keyword argument a part does not accept (the message lists the accepted).
     """
-    backbone_kwargs = dict(backbone_args or {})
-    if image_size is not None:
-        backbone_kwargs["image_size"] = image_size
-    net_backbone = BACKBONES.build(backbone, **backbone_kwargs)
+    net_backbone = BACKBONES.build(backbone, **(backbone_args or {}))
     for attr in ("out_channels", "input_spec", "feature_shape"):
         if not hasattr(net_backbone, attr):
             raise TypeError(f"backbone {backbone!r} has no {attr!r}; see ttczoo.models.Backbone")
@@ -147,21 +182,14 @@ def create_model(
     net_fuser = FUSERS.build(
         fuser, net_backbone.out_channels, frames_out, (h, w), **(fuser_args or {})
     )
-    head_kwargs = dict(head_args or {})
     # Heads that work in absolute seconds (bins) need the mean the targets are centred on, and
     # the horizon their range must cover.
-    wired = {"target_mean": target_mean, "horizon_s": horizon_s}
-    for key, value in wired.items():
-        if key not in HEADS.accepted_kwargs(head):
-            continue
-        if key in head_kwargs:
-            raise TypeError(
-                f"head {head!r} got keyword argument {key!r} that is wired from "
-                f"create_model's {key}; leave it out of its arguments"
-            )
-        if value is not None:
-            head_kwargs[key] = value
-    net_head = HEADS.build(head, net_fuser.out_features, **head_kwargs)
+    net_head = HEADS.build(
+        head,
+        net_fuser.out_features,
+        _wired={"target_mean": target_mean, "horizon_s": horizon_s},
+        **(head_args or {}),
+    )
     return TTCNet(net_backbone, net_fuser, net_head, num_frames=num_frames, target_mean=target_mean)
 
 

@@ -8,20 +8,26 @@
 
 Manifests live in ``zoo/`` (one YAML per entry, see :mod:`ttczoo.zoo.manifest`); files are
 safetensors, hashed before use, shipped in ``zoo/`` or downloaded into ``$TTCZOO_HOME/zoo``.
-Backbone initialisations load by name too: ``resnet8`` with ``pretrained: zoo:dronet``.
-CLI: ``python -m ttczoo zoo list|show|get|verify|add|import|table``.
+``zoo:NAME`` names an entry's weights anywhere weights are named: ``init_weights: zoo:NAME`` for
+a whole net, ``pretrained: zoo:dronet`` for a backbone; ``--config zoo:NAME`` reads an entry as
+a config (:func:`entry_config`). This package imports :mod:`ttczoo.models` only.
+CLI: ``python -m ttczoo zoo list|show|config|get|verify|add|import|table``.
 """
 
 from __future__ import annotations
 
+from ttczoo.registry import WEIGHT_SOURCES
 from ttczoo.zoo.core import (
     build_model,
+    entry_config,
+    entry_config_yaml,
     entry_file,
     get,
     info,
     list,
     load,
     manifests,
+    resolve_weights,
     verify,
     zoo_dirs,
 )
@@ -33,6 +39,8 @@ __all__ = [
     "Manifest",
     "ZooError",
     "build_model",
+    "entry_config",
+    "entry_config_yaml",
     "entry_file",
     "get",
     "info",
@@ -44,14 +52,6 @@ __all__ = [
     "zoo_dirs",
 ]
 
-
-def resolve_weights(reference: str) -> str:
-    """``zoo:NAME`` -> the verified local file of entry NAME (for a backbone's ``pretrained``)."""
-    name = reference.removeprefix("zoo:")
-    manifest = info(name)
-    if manifest.kind == "ttcnet":
-        raise ZooError(
-            f"zoo entry {name!r} is a whole TTCNet, not a backbone initialisation; start from it "
-            f"with model.zoo: {name} (TTCModule.from_zoo), or pick a backbone or dronet entry"
-        )
-    return str(entry_file(manifest))
+# ``zoo:NAME`` wherever weights are named (init_weights, a backbone's pretrained). The package
+# is also a ``ttczoo.plugins`` entry point, so the first weights look-up imports it.
+WEIGHT_SOURCES.register("zoo")(resolve_weights)

@@ -17,33 +17,52 @@ import os
 import sysconfig
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import torch
-from torch import Tensor, nn
+import yaml
 
 from ttczoo.zoo.errors import ZooError
 from ttczoo.zoo.manifest import Manifest, read_manifest
 from ttczoo.zoo.store import fetch, normal_sha256, sha256_file, verify_file, zoo_cache_dir
 
+if TYPE_CHECKING:  # torch is imported when a file is loaded, so listing the zoo stays light
+    import torch
+    from torch import Tensor, nn
+
 __all__ = [
+    "ARCHITECTURE_KEYS",
     "IMPORTED",
     "build_model",
     "cached_file",
-    "check_fit",
+    "entry_config",
+    "entry_config_yaml",
     "entry_file",
     "get",
     "import_record",
     "info",
     "list",
     "load",
+    "load_into",
     "load_state",
     "manifests",
-    "load_weights_into",
     "record_import",
+    "resolve_weights",
     "verify",
-    "zoo_architecture",
     "zoo_dirs",
 ]
+
+#: A ttcnet manifest's model fields that are TTCModule arguments (the entry's config).
+ARCHITECTURE_KEYS = (
+    "backbone",
+    "backbone_args",
+    "fuser",
+    "fuser_args",
+    "head",
+    "head_args",
+    "num_frames",
+    "horizon_s",
+)
+_NAMES = ("backbone", "fuser", "head")
 
 #: Side file of an imported entry: the hash recorded when the user converted their copy.
 IMPORTED = "imported.json"
@@ -259,96 +278,77 @@ def get(name: str, *, progress: bool = True) -> Path:
     return entry_file(name, download=True, progress=progress)
 
 
-def _check_not_pickle(path: Path, entry: str) -> None:
-    """A clear message for a torch.save file; safe_open never unpickles, whatever it is given."""
-    with open(path, "rb") as f:
-        head = f.read(9)
-    # safetensors: a little-endian u64 header length, then the JSON header's "{". That length
-    # may well start with 0x80 (pickle's PROTO opcode), so look at the header first.
-    if head[8:9] == b"{":
-        return
-    if head.startswith(b"PK\x03\x04") or head[:1] == b"\x80":
-        raise ZooError(
-            f"zoo entry {entry!r}: {path} is a pickled file (torch.save), not safetensors; zoo "
-            "files are never unpickled. Convert it with `python -m ttczoo zoo add` or "
-            "`python -m ttczoo zoo import`"
-        )
+def load_state(path: Path, entry: str) -> dict[str, Tensor]:
+    """The tensors of an entry's safetensors file; anything else (a pickle) is refused unread."""
+    from ttczoo.models.weights import read_weights
 
-
-def load_state(path: Path, entry: str) -> tuple[dict[str, Tensor], dict[str, str]]:
-    """Tensors and metadata of a safetensors file, refusing anything else."""
-    from safetensors import SafetensorError, safe_open
-
-    _check_not_pickle(path, entry)
+    if path.suffix != ".safetensors":
+        raise ZooError(f"zoo entry {entry!r}: {path} is not a .safetensors file")
     try:
-        with safe_open(str(path), framework="pt", device="cpu") as f:
-            metadata = f.metadata() or {}
-            state = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - safe_open API
-    except (SafetensorError, OSError, ValueError) as e:
-        raise ZooError(f"zoo entry {entry!r}: {path} is not a valid safetensors file: {e}") from e
-    return state, metadata
+        return read_weights(path, what=f"zoo entry {entry!r}")
+    except ValueError as e:
+        raise ZooError(
+            f"zoo entry {entry!r}: {e}; zoo files are never unpickled. Convert a checkpoint "
+            "with `python -m ttczoo zoo add` or `python -m ttczoo zoo import`"
+        ) from e
+
+
+def entry_config(name: str | Manifest) -> dict:
+    """Zoo entry ``name`` as a config: its architecture and ``init_weights: zoo:NAME``.
+
+    The ``model`` section of a TTCModule config, as ``--config zoo:NAME`` reads it; a later config
+    or dotted override changes any of it (the weights must still fit).
+
+    Raises:
+        ZooError: For an entry that is not a whole TTCNet (a backbone or DroNet).
+    """
+    manifest = name if isinstance(name, Manifest) else info(name)
+    if manifest.kind != "ttcnet":
+        raise ZooError(
+            f"zoo entry {manifest.name!r} holds a {manifest.kind}, not a whole TTCNet; use it "
+            "as a backbone initialisation: "
+            f"model.backbone_args: {{pretrained: zoo:{manifest.name}}}"
+        )
+    m = manifest.model
+    model = {key: m[key] for key in ARCHITECTURE_KEYS if key in m}
+    return {"model": {**model, "init_weights": f"zoo:{manifest.name}"}}
+
+
+def entry_config_yaml(name: str | Manifest) -> str:
+    """:func:`entry_config` as YAML text, with a comment naming the entry."""
+    manifest = name if isinstance(name, Manifest) else info(name)
+    header = f"# zoo entry {manifest.name}: {manifest.description}\n"
+    return header + yaml.safe_dump(entry_config(manifest), sort_keys=False, width=100)
 
 
 def build_model(manifest: Manifest) -> nn.Module:
     """The entry's architecture, randomly initialised (no file read)."""
-    from ttczoo.models import create_model
+    from ttczoo.models import BACKBONES, create_model
     from ttczoo.models.backbones.resnet8 import DroNet
-    from ttczoo.registry import BACKBONES
 
-    m, size = manifest.model, manifest.image_size[0]
+    m = manifest.model
     try:
         if manifest.kind == "ttcnet":
+            args = {k: m[k] for k in ARCHITECTURE_KEYS if k in m and k not in _NAMES}
             return create_model(
-                m["backbone"],
-                m["fuser"],
-                m["head"],
-                num_frames=int(m["num_frames"]),
-                image_size=size,
-                backbone_args=m.get("backbone_args") or {},
-                fuser_args=m.get("fuser_args") or {},
-                head_args=m.get("head_args") or {},
-                target_mean=float(m["target_mean"]),
-                horizon_s=float(m.get("horizon_s", 6.0)),
+                m["backbone"], m["fuser"], m["head"], target_mean=m["target_mean"], **args
             )
         if manifest.kind == "backbone":
-            args = {**(m.get("backbone_args") or {}), "image_size": size}
-            return BACKBONES.build(m["backbone"], **args)
-        return DroNet(in_channels=int(manifest.input["channels"]), image_size=size)
+            return BACKBONES.build(m["backbone"], **(m.get("backbone_args") or {}))
+        return DroNet(**(m.get("backbone_args") or {}))
     except (KeyError, TypeError, ValueError) as e:
         raise ZooError(f"zoo entry {manifest.name!r}: cannot build its architecture: {e}") from e
 
 
-def check_fit(
-    own: dict[str, Tensor], state: dict[str, Tensor], manifest: Manifest, path: Path
-) -> None:
-    """Raise a ZooError naming the keys and shapes in which ``state`` does not fit ``own``."""
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    wrong = [
-        f"{k}: architecture {tuple(own[k].shape)}, file {tuple(state[k].shape)}"
-        for k in own
-        if k in state and own[k].shape != state[k].shape
-    ]
-    if missing or unexpected or wrong:
-        parts = []
-        if wrong:
-            parts.append("shape mismatch: " + "; ".join(wrong[:8]))
-        if missing:
-            parts.append("missing in the file: " + ", ".join(missing[:8]))
-        if unexpected:
-            parts.append("not in the architecture: " + ", ".join(unexpected[:8]))
-        more = any(len(keys) > 8 for keys in (missing, unexpected, wrong))
-        raise ZooError(
-            f"zoo entry {manifest.name!r}: {path} does not fit the manifest's architecture "
-            f"({manifest.kind}: {_describe(manifest)}): "
-            + " | ".join(parts)
-            + (" (and more)" if more else "")
-        )
+def load_into(module: nn.Module, state: dict[str, Tensor], manifest: Manifest, path: Path) -> None:
+    """Load an entry's tensors into its architecture; every key and shape must fit."""
+    from ttczoo.models.weights import WeightLayout, load_weights
 
-
-def _fit(module: nn.Module, state: dict[str, Tensor], manifest: Manifest, path: Path) -> None:
-    check_fit(module.state_dict(), state, manifest, path)
-    module.load_state_dict(state, strict=True)
+    layout = WeightLayout(what=f"{manifest.kind} {_describe(manifest)}", strict=True)
+    try:
+        load_weights(module, state, layout, source=path)
+    except ValueError as e:
+        raise ZooError(f"zoo entry {manifest.name!r}: {e}") from e
 
 
 def _describe(manifest: Manifest) -> str:
@@ -370,12 +370,16 @@ def load(
     """
     manifest = info(name)
     path = entry_file(manifest, progress=progress)
-    state, _ = load_state(path, manifest.name)
     model = build_model(manifest)
-    _fit(model, state, manifest, path)
+    load_into(model, load_state(path, manifest.name), manifest, path)
     model.zoo_manifest = manifest
     model.eval()
     return model.to(device) if device is not None else model
+
+
+def resolve_weights(name: str) -> str:
+    """``zoo:NAME`` -> the verified local file of entry NAME (a ``weights source``)."""
+    return str(entry_file(info(name)))
 
 
 def verify(*, progress: bool = False) -> builtins.list[tuple[str, Path | None, str]]:
@@ -424,53 +428,3 @@ def record_import(manifest: Manifest, path: Path, source: Path, **details) -> No
     record = {"sha256": sha256_file(path), "size": path.stat().st_size, "source": str(source)}
     record.update(details)
     (path.parent / IMPORTED).write_text(json.dumps(record, indent=2))
-
-
-def zoo_architecture(name: str, given: dict, defaults: dict) -> tuple[Manifest, dict]:
-    """The constructor arguments of a ``TTCModule`` holding ttcnet entry ``name``.
-
-    Args:
-        given: The arguments the caller passed (architecture, frames, image size, horizon).
-        defaults: The constructor's defaults; a given value that is neither the default nor the
-            entry's own is a conflict.
-
-    Raises:
-        ZooError: For an entry that is not a whole TTCNet.
-        ValueError: For a conflicting argument (named, with both values).
-    """
-    manifest = info(name)
-    if manifest.kind != "ttcnet":
-        raise ZooError(
-            f"zoo entry {name!r} holds a {manifest.kind}, not a whole TTCNet; use it as a "
-            f"backbone initialisation: backbone_args: {{pretrained: zoo:{name}}}"
-        )
-    m = manifest.model
-    arch = {
-        "backbone": m["backbone"],
-        "backbone_args": dict(m.get("backbone_args") or {}),
-        "fuser": m["fuser"],
-        "fuser_args": dict(m.get("fuser_args") or {}),
-        "head": m["head"],
-        "head_args": dict(m.get("head_args") or {}),
-        "num_frames": int(m["num_frames"]),
-        "image_size": manifest.image_size[0],
-        "horizon_s": float(m.get("horizon_s", 6.0)),
-    }
-    for key, value in given.items():
-        default = defaults.get(key)
-        same_as_default = value == default or (key.endswith("_args") and not value and not default)
-        if not same_as_default and value != arch[key]:
-            raise ValueError(
-                f"model.{key}={value!r} conflicts with zoo entry {name!r} ({key}={arch[key]!r}); "
-                "leave it out to take the entry's"
-            )
-    arch["target_mean"] = float(m["target_mean"])
-    return manifest, arch
-
-
-def load_weights_into(module: nn.Module, manifest: Manifest, *, progress: bool = True) -> Path:
-    """Load the entry's verified file into ``module`` (same architecture); return the file."""
-    path = entry_file(manifest, progress=progress)
-    state, _ = load_state(path, manifest.name)
-    _fit(module, state, manifest, path)
-    return path

@@ -2,12 +2,13 @@
 
 A manifest says everything needed to rebuild, verify and judge a checkpoint without opening it:
 
-    format_version: 2
+    format_version: 3
     name: resnet8_concat6.synth          # architecture.tag
     description: one line
     kind: ttcnet                          # ttcnet | backbone | dronet
     model: {backbone, backbone_args, fuser, fuser_args, head, head_args, num_frames,
             target_mean, horizon_s, parameters}    # other kinds: KIND_MODEL_FIELDS
+                                          # (backbone_args hold the input's image_size)
     input: {image_size: [H, W], fps, frame_stride, channels, channel_order, mean, std}
     file: {path: X.safetensors | url: https://..., sha256, size, format: safetensors,
            import: {converter, mean, source}}          # import: converted from an authors' release
@@ -17,8 +18,10 @@ A manifest says everything needed to rebuild, verify and judge a checkpoint with
     licence: MIT
     citation: ...
 
-Format 1 (the first, flat layout: ``backbone``, ``num_frames``, ``file`` as a string, ``sha256``,
-``mae_s`` at the top level) is read through :func:`migrate`.
+A ttcnet entry's ``model`` section is a TTCModule config (``zoo config NAME`` prints it with
+``init_weights: zoo:NAME``); ``input`` describes the same input for a reader. Format 1 (the
+first, flat layout: ``backbone``, ``num_frames``, ``file`` as a string, ``sha256``, ``mae_s`` at
+the top level) and format 2 (the image size in ``input`` only) are read through :func:`migrate`.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from typing import Any
 
 import yaml
 
+from ttczoo.task import FPS, HORIZON_S
 from ttczoo.zoo.errors import ZooError
 from ttczoo.zoo.store import normal_sha256
 
@@ -44,7 +48,7 @@ __all__ = [
     "write_manifest",
 ]
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 KINDS = ("ttcnet", "backbone", "dronet")
 
 _TOP_REQUIRED = ("name", "description", "kind", "model", "input", "file", "licence", "citation")
@@ -178,6 +182,18 @@ def validate(data: Any, source: Path | str | None = None) -> dict[str, Any]:
     size = file.get("size")
     if size is not None and (not isinstance(size, int) or isinstance(size, bool) or size < 0):
         raise ZooError(f"{where}: 'file.size' must be a number of bytes, got {size!r}")
+    args = data["model"].get("backbone_args")
+    if args is not None and not isinstance(args, dict):
+        raise ZooError(f"{where}: 'model.backbone_args' must be a mapping, got {args!r}")
+    size = (args or {}).get("image_size")
+    if size is not None:
+        listed = data["input"]["image_size"]
+        listed = listed if isinstance(listed, int) else listed[0]
+        if size != listed:
+            raise ZooError(
+                f"{where}: 'model.backbone_args.image_size' is {size} but 'input.image_size' "
+                f"says {listed}"
+            )
     parameters = data["model"]["parameters"]  # required for every kind
     if not _is_count(parameters):
         raise ZooError(f"{where}: 'model.parameters' must be a count, got {parameters!r}")
@@ -236,6 +252,8 @@ def migrate(data: dict[str, Any], source: Path | str | None = None) -> tuple[dic
     out = copy.deepcopy(data)
     if version == 1:
         out = _from_v1(out, where)
+    if version <= 2:
+        _image_size_into_backbone_args(out)
     # First, as write_manifest puts it, so a migrated manifest shows like a current one.
     out = {
         "format_version": FORMAT_VERSION,
@@ -265,7 +283,7 @@ def _from_v1(old: dict[str, Any], where: str) -> dict[str, Any]:
         "head_args": dict(old.get("head_args") or {}),
         "num_frames": int(old["num_frames"]),
         "target_mean": float(old.get("target_mean", 0.0)),
-        "horizon_s": float(old.get("horizon_s", 6.0)),
+        "horizon_s": float(old.get("horizon_s", HORIZON_S)),
     }
     file_ref = str(old["file"])
     is_url = "://" in file_ref
@@ -279,7 +297,7 @@ def _from_v1(old: dict[str, Any], where: str) -> dict[str, Any]:
         # Format 1 did not record the input spec: it is the backbone's own, filled in on load.
         "input": {
             "image_size": [size, size],
-            "fps": float(old.get("fps", 10.0)),
+            "fps": float(old.get("fps", FPS)),
             "frame_stride": 1,
         },
         "file": file,
@@ -296,6 +314,17 @@ def _from_v1(old: dict[str, Any], where: str) -> dict[str, Any]:
             "mae_s": float(old["mae_s"]),
         }
     return new
+
+
+def _image_size_into_backbone_args(data: dict[str, Any]) -> None:
+    """Format 3 keeps the input size where the backbone takes it: ``backbone_args.image_size``."""
+    model, size = data.get("model"), (data.get("input") or {}).get("image_size")
+    if not isinstance(model, dict) or size is None:
+        return
+    args = model.get("backbone_args")
+    args = dict(args) if isinstance(args, dict) else {}
+    args.setdefault("image_size", int(size if isinstance(size, int) else size[0]))
+    model["backbone_args"] = args
 
 
 def complete_input(data: dict[str, Any], spec) -> None:
@@ -344,7 +373,6 @@ def _fill_from_model(data: dict[str, Any], path: Path) -> None:
             m["fuser"],
             m["head"],
             num_frames=m["num_frames"],
-            image_size=data["input"]["image_size"][0],
             backbone_args=m["backbone_args"],
             fuser_args=m["fuser_args"],
             head_args=m["head_args"],

@@ -4,30 +4,28 @@ Zoo files live under ``$TTCZOO_HOME/zoo/<entry name>/<file name>`` (``TTCZOO_HOM
 ``~/.cache/ttczoo``). This module does not build those paths itself: the caller passes ``dest``,
 and :func:`zoo_cache_dir` gives the root.
 
-A file at ``dest`` is always complete and verified: downloads go to a temporary
-``<file name>.part-<random>`` in the same folder, are hashed while written, and are renamed onto
-``dest`` only once the size and sha256 match. Set ``TTCZOO_OFFLINE=1`` to forbid network access;
-``file://`` URLs and local paths still work then.
+A file at ``dest`` is always complete and verified: downloads (``torch.hub``'s) go to a
+temporary file in the same folder and are renamed onto ``dest`` only once the size and sha256
+match. Set ``TTCZOO_OFFLINE=1`` to forbid network
+access; ``file://`` URLs and local paths still work then.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import http.client
 import logging
 import os
 import re
-import tempfile
+import socket
 import urllib.error
 import urllib.parse
 import urllib.request
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
 
-from tqdm.auto import tqdm
-
-from ttczoo.data.cache import ttczoo_home
+from ttczoo.cache import ttczoo_home
 from ttczoo.zoo.errors import ZooError
 
 __all__ = ["fetch", "is_offline", "sha256_file", "verify_file", "zoo_cache_dir"]
@@ -137,21 +135,15 @@ def _get_by_hand(url: str, dest: Path) -> str:
     return f"download {url} and put it at {dest}"
 
 
-def _copy_local(source: Path, out: BinaryIO, update: Callable[[bytes], None]) -> int:
-    """Copy a local file into ``out`` chunk by chunk; returns the bytes copied."""
-    received = 0
-    with open(source, "rb") as f:
-        while chunk := f.read(_CHUNK):
-            out.write(chunk)
-            update(chunk)
-            received += len(chunk)
-    return received
-
-
-def _chunks(response: http.client.HTTPResponse) -> Iterator[bytes]:
-    """The response body in chunks; a short body surfaces as IncompleteRead or an early end."""
-    while chunk := response.read(_CHUNK):
-        yield chunk
+@contextlib.contextmanager
+def _socket_timeout(seconds: float) -> Iterator[None]:
+    """A default socket timeout for the block: torch.hub's download takes none of its own."""
+    old = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(seconds)
+    try:
+        yield
+    finally:
+        socket.setdefaulttimeout(old)
 
 
 def fetch(
@@ -166,6 +158,9 @@ def fetch(
 ) -> Path:
     """Make ``dest`` hold the verified file from ``url``, downloading it only when needed.
 
+    The download is ``torch.hub.download_url_to_file`` into a temporary file in ``dest``'s
+    folder, renamed onto ``dest`` only when its size and sha256 match.
+
     Args:
         url: ``http://``, ``https://``, ``file://`` URL or a local path.
         dest: where the file goes, normally ``zoo_cache_dir() / entry / file name``; its folder
@@ -173,7 +168,7 @@ def fetch(
         sha256: expected hex digest of the file.
         entry: zoo entry name, for messages.
         size: expected size in bytes, if the manifest knows it.
-        progress: show a tqdm progress bar while downloading.
+        progress: show a progress bar while downloading.
         timeout_s: socket timeout for connecting and for each read, so a dead server fails
             instead of hanging.
 
@@ -185,6 +180,8 @@ def fetch(
         ZooError: offline with no usable file, network or HTTP error, truncated download or
             hash mismatch. Nothing is left at ``dest`` and no temporary file remains.
     """
+    from torch.hub import download_url_to_file
+
     dest = Path(dest)
     expected = _expected_sha256(sha256, entry)
     if dest.is_file():
@@ -203,110 +200,53 @@ def fetch(
         )
     if source is not None and not source.is_file():
         raise ZooError(f"zoo entry {entry}: {source} does not exist; {_get_by_hand(url, dest)}")
-
     dest.parent.mkdir(parents=True, exist_ok=True)
-    # Same folder as dest, so os.replace is an atomic rename on one filesystem.
-    fd, tmp_name = tempfile.mkstemp(prefix=dest.name + ".part-", dir=dest.parent)
-    tmp = Path(tmp_name)
-    digest = hashlib.sha256()
+    address = source.resolve().as_uri() if source is not None else url
+    # torch.hub writes <tmp>.<hex>.partial and renames it to <tmp> when the body ends; the size
+    # and hash are checked on <tmp>, so a short body is named as such and dest only ever holds
+    # a verified file.
+    tmp = dest.with_name(f"{dest.name}.{os.getpid()}.download")
     try:
-        with os.fdopen(fd, "wb") as out:
-            if source is not None:
-                received = _copy_local(source, out, digest.update)
-                total = size
-            else:
-                received, total = _download(
-                    url,
-                    dest,
-                    out,
-                    digest.update,
-                    entry=entry,
-                    size=size,
-                    progress=progress,
-                    timeout_s=timeout_s,
-                )
-        if total is not None and received < total:
+        try:
+            with _socket_timeout(timeout_s):
+                download_url_to_file(address, str(tmp), progress=progress)
+        except http.client.IncompleteRead as err:
             raise ZooError(
-                f"truncated download of {entry}: got {received} of {total} bytes from {url}; "
-                f"try again, or {_get_by_hand(url, dest)}"
-            )
-        if size is not None and received != size:
+                f"truncated download of {entry} from {url} (the body broke off); try again, or "
+                f"{_get_by_hand(url, dest)}"
+            ) from err
+        except urllib.error.HTTPError as err:
+            err.close()
+            raise _network_error(entry, url, dest, f"HTTP {err.code} {err.reason}") from err
+        except urllib.error.URLError as err:
+            raise _network_error(entry, url, dest, str(err.reason)) from err
+        except (TimeoutError, ConnectionError, http.client.HTTPException) as err:
+            raise _network_error(entry, url, dest, str(err) or type(err).__name__) from err
+        received = tmp.stat().st_size
+        found = sha256_file(tmp)
+        if found == expected and size is not None and received != size:
             raise ZooError(
-                f"zoo entry {entry}: {url} has {received} bytes but the manifest says {size}; "
-                "the file was deleted. The published file or the manifest is wrong"
+                f"zoo entry {entry}: {url} holds the right file (sha256 {found}) but the manifest "
+                f"says its size is wrong (expected {size} bytes, found {received} bytes); the "
+                "file was deleted; the manifest is wrong"
             )
-        found = digest.hexdigest()
+        if found != expected and size is not None and received < size:
+            raise ZooError(
+                f"truncated download of {entry} from {url}: got {received} of {size} bytes; try "
+                f"again, or {_get_by_hand(url, dest)}"
+            )
         if found != expected:
             raise ZooError(
                 f"zoo entry {entry}: the file from {url} is corrupt (expected sha256 {expected}, "
-                f"found {found}); the file was deleted. Try again; if it persists, the published "
-                "file or the manifest is wrong"
+                f"found {found}, {received} bytes); the file was deleted. Try again; if it "
+                "persists, the published file or the manifest is wrong"
             )
         os.replace(tmp, dest)
     finally:
-        # After a successful replace tmp is gone; otherwise drop the partial file.
         tmp.unlink(missing_ok=True)
+        for partial in dest.parent.glob(f"{tmp.name}.*.partial"):  # torch.hub's, if it died
+            partial.unlink(missing_ok=True)
     return dest
-
-
-def _download(
-    url: str,
-    dest: Path,
-    out: BinaryIO,
-    update: Callable[[bytes], None],
-    *,
-    entry: str,
-    size: int | None,
-    progress: bool,
-    timeout_s: float,
-) -> tuple[int, int | None]:
-    """Stream ``url`` into ``out``; returns (bytes received, bytes expected or None)."""
-    received = 0
-    total = size
-    request = urllib.request.Request(url, headers={"User-Agent": "ttczoo"})
-    try:
-        with urllib.request.urlopen(request, timeout=timeout_s) as response:
-            length = response.headers.get("Content-Length")
-            if length is not None and length.strip().isdigit():
-                # Trust whichever promise is larger, so a short body is caught either way.
-                total = max(int(length), size or 0)
-            with tqdm(
-                total=total,
-                unit="B",
-                unit_scale=True,
-                unit_divisor=1024,
-                desc=entry,
-                disable=not progress,
-                leave=False,
-            ) as bar:
-                try:
-                    for chunk in _chunks(response):
-                        out.write(chunk)
-                        update(chunk)
-                        received += len(chunk)
-                        bar.update(len(chunk))
-                except http.client.IncompleteRead as err:
-                    # A chunked body announces no total; say what we know.
-                    got = received + len(err.partial)
-                    if total is None and err.expected:
-                        total = got + err.expected
-                    if total:
-                        what = f"got {got} of {total} bytes from {url}"
-                    else:
-                        what = f"got {got} bytes from {url} before the body broke off"
-                    raise ZooError(
-                        f"truncated download of {entry}: {what}; "
-                        f"try again, or {_get_by_hand(url, dest)}"
-                    ) from err
-    except urllib.error.HTTPError as err:
-        err.close()
-        reason = f"HTTP {err.code} {err.reason}"
-        raise _network_error(entry, url, dest, reason) from err
-    except urllib.error.URLError as err:
-        raise _network_error(entry, url, dest, str(err.reason)) from err
-    except (TimeoutError, ConnectionError, http.client.HTTPException) as err:
-        raise _network_error(entry, url, dest, str(err) or type(err).__name__) from err
-    return received, total
 
 
 def _network_error(entry: str, url: str, dest: Path, reason: str) -> ZooError:

@@ -2,9 +2,10 @@
 
 Not from a paper; weights are random. Installed, the package's entry point (``pyproject.toml``,
 group ``ttczoo.plugins``) makes ttczoo import it on the first registry look-up, and the decorator
-below registers ``tinynet``::
+below registers ``tinynet``; like every backbone, it takes its input size as an argument::
 
-    python -m ttczoo fit --config configs/quickstart.yaml --model.backbone tinynet
+    python -m ttczoo fit --config configs/quickstart.yaml --model.backbone tinynet \
+        --model.backbone_args '{image_size: 64, width: 16}'
 
     (B,T,3,H,W) --fold T into B--> (B*T,3,H,W) --conv 3x3/2, ReLU, conv 3x3/2, ReLU-->
       (B*T,width,H/4,W/4) --unfold--> (B,T,width,H/4,W/4)
@@ -16,8 +17,7 @@ import math
 
 from torch import Tensor, nn
 
-from ttczoo.models import FrameBackbone, InputSpec
-from ttczoo.registry import BACKBONES
+from ttczoo.models import BACKBONES, FrameBackbone, InputSpec
 
 __all__ = ["TinyNet", "tinynet"]
 
@@ -26,7 +26,8 @@ class TinyNet(FrameBackbone):
     """Two strided 3x3 convs applied to every frame: ``(B,T,3,H,W) -> (B,T,width,H/4,W/4)``.
 
     Args:
-        image_size: Square input size in pixels (wired from ``data.image_size`` by the CLI).
+        image_size: Square input size in pixels (``model.backbone_args.image_size``); the net
+            resizes the frames the data serves to it.
         width: Channels of the output maps (``out_channels``; the fuser's width follows).
     """
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 from torch import nn
 
 from ttczoo.models.backbones.features import FeaturesBackbone
-from ttczoo.registry import BACKBONES
+from ttczoo.models.parts import BACKBONES
 
 __all__ = ["AlexNet", "make_alexnet_features"]
 

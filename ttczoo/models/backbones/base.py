@@ -10,12 +10,15 @@ spatio-temporal backbone (I3D) subclasses :class:`Backbone` and implements ``for
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from pathlib import Path
 from typing import ClassVar
 
 import torch
 from torch import Tensor, nn
 
 from ttczoo.models.spec import InputSpec
+from ttczoo.models.weights import LoadReport, WeightLayout, load_weights
 
 __all__ = ["Backbone", "FrameBackbone"]
 
@@ -29,6 +32,10 @@ class Backbone(nn.Module, ABC):
 
     Attributes:
         frame_wise: True when frames are processed independently (``T' == T``).
+
+    Pretrained weights: a subclass says how its published files are laid out in
+    :meth:`weight_layout`, and its constructor calls ``self.load_pretrained(pretrained)``; the
+    loading itself is :func:`ttczoo.models.weights.load_weights`, shared by every backbone.
     """
 
     frame_wise: ClassVar[bool] = False
@@ -41,6 +48,20 @@ class Backbone(nn.Module, ABC):
     @abstractmethod
     def forward(self, x: Tensor) -> Tensor:
         """Map a clip ``(B, T, C, H, W)`` to feature maps ``(B, T', C', h, w)``."""
+
+    def weight_layout(self) -> WeightLayout:
+        """How this backbone's weights files are laid out (default: its own keys, all of them)."""
+        return WeightLayout(what=type(self).__name__, strict=True)
+
+    def load_pretrained(self, weights: str | Path | Mapping[str, Tensor]) -> LoadReport:
+        """Load a weights file (a reference such as ``zoo:NAME``, or a state dict) through
+        :meth:`weight_layout`.
+
+        Raises:
+            FileNotFoundError: If there is no such file.
+            ValueError: If a tensor's shape differs or keys do not fit (the message names them).
+        """
+        return load_weights(self, weights, self.weight_layout())
 
     def check_input(self, x: Tensor) -> None:
         """Raise a readable error unless ``x`` is ``(B, T, channels, H, W)``."""

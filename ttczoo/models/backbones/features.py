@@ -8,19 +8,13 @@ of the whole classifier: ``features.*`` is loaded, ``classifier.*`` ignored, not
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import ClassVar
 
 from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import FrameBackbone
-from ttczoo.models.backbones.weights import (
-    LoadReport,
-    load_state_dict_into,
-    read_state_dict,
-    resolve_weights,
-)
 from ttczoo.models.spec import InputSpec
+from ttczoo.models.weights import WeightLayout
 
 __all__ = ["FeaturesBackbone"]
 
@@ -35,7 +29,8 @@ class FeaturesBackbone(FrameBackbone):
         features: The trunk, laid out like torchvision's ``<model>().features``.
         out_channels: Channels of the trunk's output.
         image_size: Square input size in pixels.
-        pretrained: Path of a torchvision-format state dict to load ``features.*`` from.
+        pretrained: A torchvision-format state dict file (or ``zoo:NAME``) to load
+            ``features.*`` from.
     """
 
     what: ClassVar[str]
@@ -53,27 +48,12 @@ class FeaturesBackbone(FrameBackbone):
         self.features = features
         self.pretrained = pretrained
         if pretrained is not None:
-            self.load_pretrained(resolve_weights(pretrained))
+            self.load_pretrained(pretrained)
 
     def forward_frames(self, x: Tensor) -> Tensor:
         return self.features(x)
 
-    def load_pretrained(self, path: str | Path) -> LoadReport:
-        """Load ``features.*`` from a torchvision-format state dict file.
-
-        ``classifier.*`` keys are ignored; missing and other unexpected keys are reported with a
-        warning that names them.
-
-        Raises:
-            FileNotFoundError: If there is no such file.
-            ValueError: If no ``features.*`` key is in the file, or a tensor's shape differs.
-        """
-        state = read_state_dict(path, what=self.what)
-        return load_state_dict_into(
-            self.features,
-            state,
-            source=path,
-            what=self.what,
-            prefix="features.",
-            ignore=("classifier.",),
-        )
+    def weight_layout(self) -> WeightLayout:
+        """A torchvision classifier's state dict: ``features.*`` loaded, ``classifier.*`` not."""
+        # The trunk sits under ``features`` here as in torchvision, so the keys match as they are.
+        return WeightLayout(what=self.what, ignore=("classifier.",))

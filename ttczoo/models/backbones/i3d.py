@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from pathlib import Path
 
 import torch
 import torch.nn.functional as F
@@ -34,14 +33,9 @@ from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import Backbone
 from ttczoo.models.backbones.resnet8 import tf_same_padding
-from ttczoo.models.backbones.weights import (
-    LoadReport,
-    load_state_dict_into,
-    read_state_dict,
-    resolve_weights,
-)
+from ttczoo.models.parts import BACKBONES
 from ttczoo.models.spec import InputSpec
-from ttczoo.registry import BACKBONES
+from ttczoo.models.weights import WeightLayout
 
 __all__ = [
     "MIXED_CHANNELS",
@@ -194,7 +188,7 @@ class InceptionI3D(Backbone):
         self.layer_names: tuple[str, ...] = tuple(layers)
         self.pretrained = pretrained
         if pretrained is not None:
-            self.load_pretrained(resolve_weights(pretrained))
+            self.load_pretrained(pretrained)
 
     def forward(self, x: Tensor) -> Tensor:
         """Map a clip ``(B, T, 3, H, W)`` in [-1, 1] to ``(B, ceil(T/4), 1024, h, w)``."""
@@ -210,24 +204,14 @@ class InceptionI3D(Backbone):
         h, w = self.input_spec.image_size
         return math.ceil(num_frames / 4), math.ceil(h / 32), math.ceil(w / 32)
 
-    def load_pretrained(self, path: str | Path) -> LoadReport:
-        """Load a state dict in the PyTorch port's layout, such as its ``rgb_imagenet.pt``.
+    def weight_layout(self) -> WeightLayout:
+        """The PyTorch port's layout (``rgb_imagenet.pt``): every key, ``logits.*`` dropped.
 
-        ``logits.*`` (the Kinetics-400 classifier) is dropped with a warning naming its keys;
-        every other key must match. ``num_batches_tracked`` may be absent (files saved before
-        PyTorch 0.4.1 lack it).
-
-        Raises:
-            FileNotFoundError: If there is no such file.
-            ValueError: If a key is missing or unexpected, or a tensor's shape differs; the
-                message names the keys (and the expected and found shapes).
+        ``logits.*``, the Kinetics-400 classifier, is dropped with a warning naming its keys;
+        ``num_batches_tracked`` may be absent (files saved before PyTorch 0.4.1 lack it).
         """
-        state = read_state_dict(path, what="Inception-I3D")
-        return load_state_dict_into(
-            self,
-            state,
-            source=path,
+        return WeightLayout(
             what="Inception-I3D",
-            drop={"logits.": "the 400-way Kinetics classifier; the TTC head replaces it"},
+            drop=(("logits.", "the 400-way Kinetics classifier; the TTC head replaces it"),),
             strict=True,
         )

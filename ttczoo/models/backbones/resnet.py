@@ -17,29 +17,22 @@ torchvision-format state dict of the same depth, e.g. ImageNet weights saved fro
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import ClassVar
 
-from torch import Tensor, nn
-from torchvision.models import resnet as tv_resnet
+from torch import Tensor
 
 from ttczoo.models.backbones.base import FrameBackbone
-from ttczoo.models.backbones.weights import (
-    LoadReport,
-    load_state_dict_into,
-    read_state_dict,
-    resolve_weights,
-)
+from ttczoo.models.parts import BACKBONES
 from ttczoo.models.spec import InputSpec
-from ttczoo.registry import BACKBONES
+from ttczoo.models.weights import WeightLayout
 
 __all__ = ["RESNET_DEPTHS", "ResNet", "ResNet18", "ResNet34", "ResNet50"]
 
-# depth -> (block, blocks per stage); torchvision's resnet18/34/50.
-RESNET_DEPTHS: dict[int, tuple[type[nn.Module], tuple[int, int, int, int]]] = {
-    18: (tv_resnet.BasicBlock, (2, 2, 2, 2)),
-    34: (tv_resnet.BasicBlock, (3, 4, 6, 3)),
-    50: (tv_resnet.Bottleneck, (3, 4, 6, 3)),
+# depth -> (torchvision block class name, blocks per stage); torchvision's resnet18/34/50.
+RESNET_DEPTHS: dict[int, tuple[str, tuple[int, int, int, int]]] = {
+    18: ("BasicBlock", (2, 2, 2, 2)),
+    34: ("BasicBlock", (3, 4, 6, 3)),
+    50: ("Bottleneck", (3, 4, 6, 3)),
 }
 
 _STEM = ("conv1", "bn1", "relu", "maxpool")
@@ -61,7 +54,11 @@ class ResNet(FrameBackbone):
     def __init__(self, depth: int = 18, image_size: int = 224, pretrained: str | None = None):
         if depth not in RESNET_DEPTHS:
             raise ValueError(f"depth must be one of {sorted(RESNET_DEPTHS)}, got {depth}")
-        block, layers = RESNET_DEPTHS[depth]
+        # Imported here: torchvision takes seconds to import, and most commands never need it.
+        from torchvision.models import resnet as tv_resnet
+
+        block_name, layers = RESNET_DEPTHS[depth]
+        block = getattr(tv_resnet, block_name)
         out_channels = 512 * block.expansion
         spec = InputSpec((image_size, image_size))  # RGB, ImageNet mean and std
         super().__init__(out_channels=out_channels, input_spec=spec)
@@ -72,7 +69,7 @@ class ResNet(FrameBackbone):
             self.add_module(name, getattr(full, name))
         self.pretrained = pretrained
         if pretrained is not None:
-            self.load_pretrained(resolve_weights(pretrained))
+            self.load_pretrained(pretrained)
 
     def forward_frames(self, x: Tensor) -> Tensor:
         for name in (*_STEM, *_STAGES):
@@ -85,19 +82,9 @@ class ResNet(FrameBackbone):
         h, w = self.input_spec.image_size
         return num_frames, math.ceil(h / 32), math.ceil(w / 32)
 
-    def load_pretrained(self, path: str | Path) -> LoadReport:
-        """Load a torchvision-format ResNet state dict file of this depth.
-
-        ``fc.*`` keys are ignored; missing and other unexpected keys are reported with a warning
-        that names them.
-
-        Raises:
-            FileNotFoundError: If there is no such file.
-            ValueError: If no key fits, or a tensor's shape differs (e.g. another depth).
-        """
-        what = f"ResNet-{self.depth}"
-        state = read_state_dict(path, what=what)
-        return load_state_dict_into(self, state, source=path, what=what, ignore=("fc.",))
+    def weight_layout(self) -> WeightLayout:
+        """A torchvision ResNet state dict of this depth; ``fc.*`` is ignored."""
+        return WeightLayout(what=f"ResNet-{self.depth}", ignore=("fc.",))
 
 
 class _FixedDepth(ResNet):

@@ -11,17 +11,18 @@ and Keras' dense kernel reads the flattened maps in H, W, C order.
 
 Weights: random, initialised like the Keras model (Glorot-uniform stem, shortcuts and dense
 layers; He-normal residual convs; zero biases), unless ``pretrained`` names a local file: DroNet's
-published ``model_weights.h5`` (converted by :mod:`ttczoo.convert.dronet`) or a torch state dict
-/ safetensors file of ``ResNet8`` or ``DroNet`` keys. With ``in_channels=3`` and gray weights the
-stem kernel is spread over R, G, B with the BT.601 luma weights (0.299, 0.587, 0.114) -- the
-gray conversion DroNet was trained on -- so an RGB frame gives exactly the features of its gray
-version. Training as DroNet also used L2 1e-4 on the residual convs, which belongs to the
-optimiser, not here.
+published ``model_weights.h5`` (its Keras layout is declared here, :data:`KERAS_NAMES`), a torch
+state dict / safetensors file of ``ResNet8`` or ``DroNet`` keys, or ``zoo:dronet``. With
+``in_channels=3`` and gray weights the stem kernel is spread over R, G, B with the BT.601 luma
+weights (0.299, 0.587, 0.114) -- the gray conversion DroNet was trained on -- so an RGB frame
+gives exactly the features of its gray version. Training as DroNet also used L2 1e-4 on the
+residual convs, which belongs to the optimiser, not here.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 
 import torch
@@ -29,11 +30,19 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import FrameBackbone
-from ttczoo.models.backbones.weights import resolve_weights
+from ttczoo.models.parts import BACKBONES
 from ttczoo.models.spec import _GRAY_WEIGHTS, InputSpec
-from ttczoo.registry import BACKBONES
+from ttczoo.models.weights import WeightLayout
 
-__all__ = ["KERAS_NAMES", "Conv2dSame", "DroNet", "ResNet8", "ResidualBlock", "tf_same_padding"]
+__all__ = [
+    "KERAS_NAMES",
+    "Conv2dSame",
+    "DroNet",
+    "ResNet8",
+    "ResidualBlock",
+    "dronet_state_from_keras",
+    "tf_same_padding",
+]
 
 # PyTorch module name (in ResNet8 / DroNet.backbone) -> Keras layer name in model_struct.json.
 KERAS_NAMES: dict[str, str] = {
@@ -56,6 +65,15 @@ KERAS_NAMES: dict[str, str] = {
     # DroNet heads (relative to DroNet, not its backbone).
     "steering": "dense_1",
     "collision": "dense_2",
+}
+
+# PyTorch parameter suffix -> Keras weight name, per layer kind.
+_CONV_OR_DENSE = {"weight": "kernel", "bias": "bias"}
+_BATCH_NORM = {
+    "weight": "gamma",
+    "bias": "beta",
+    "running_mean": "moving_mean",
+    "running_var": "moving_variance",
 }
 
 # Keras BatchNormalization(momentum=0.99, epsilon=1e-3): PyTorch's momentum is 1 - Keras'.
@@ -133,7 +151,7 @@ class ResNet8(FrameBackbone):
     Args:
         in_channels: 1 for gray like DroNet, 3 for RGB.
         image_size: Square input size in pixels (DroNet: 200).
-        pretrained: Local weights file to load, see :meth:`load_pretrained`.
+        pretrained: Weights to load (a file or ``zoo:dronet``), see :meth:`weight_layout`.
     """
 
     def __init__(
@@ -163,65 +181,13 @@ class ResNet8(FrameBackbone):
         _glorot_uniform_(self.conv1)
         self.pretrained = None if pretrained is None else str(pretrained)
         if pretrained is not None:
-            self.load_pretrained(resolve_weights(pretrained))
+            self.load_pretrained(pretrained)
 
-    def load_pretrained(self, path: str | Path) -> None:
-        """Load weights from a local file, by its suffix.
-
-        ``.h5``/``.hdf5``: DroNet's Keras 2 weights; ``.safetensors``: a safetensors file;
-        anything else: a torch state dict (``torch.load(weights_only=True)``, optionally under
-        ``"state_dict"``). Keys may be ``ResNet8``'s or ``DroNet``'s (``backbone.*``; the dense
-        layers are ignored). Gray weights are spread over RGB when ``in_channels=3`` (see the
-        module docstring).
-
-        Raises:
-            FileNotFoundError: If ``path`` does not exist.
-            ValueError: For RGB weights into a gray net, or keys/shapes that do not fit.
-        """
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"pretrained ResNet-8 weights not found: {path}")
-        if path.suffix.lower() in (".h5", ".hdf5"):
-            from ttczoo.convert.dronet import resnet8_state_from_h5  # converter imports this file
-
-            state = resnet8_state_from_h5(path)
-        elif path.suffix.lower() == ".safetensors":
-            from safetensors.torch import load_file
-
-            state = load_file(path)
-        else:
-            state = torch.load(path, map_location="cpu", weights_only=True)
-            if isinstance(state, dict) and isinstance(state.get("state_dict"), dict):
-                state = state["state_dict"]
-        if not isinstance(state, dict):
-            raise ValueError(f"{path}: expected a state dict, got {type(state).__name__}")
-        if any(k.startswith("backbone.") for k in state):  # a DroNet state dict
-            state = {k[9:]: v for k, v in state.items() if k.startswith("backbone.")}
-        stem = state.get("conv1.weight")
-        if stem is not None and stem.ndim == 4 and stem.shape[1] != self.input_spec.channels:
-            if stem.shape[1] == 1 and self.input_spec.channels == 3:
-                luma = stem.new_tensor(_GRAY_WEIGHTS).view(1, 3, 1, 1)
-                state = {**state, "conv1.weight": stem * luma}
-            else:
-                raise ValueError(
-                    f"{path}: conv1.weight has {stem.shape[1]} input channel(s); this ResNet8 "
-                    f"takes {self.input_spec.channels} (only gray -> RGB is converted)"
-                )
-        own = self.state_dict()
-        missing = sorted(set(own) - set(state))
-        unexpected = sorted(set(state) - set(own))
-        if missing or unexpected:
-            raise ValueError(
-                f"{path}: not a ResNet-8 / DroNet state dict; missing keys {missing or 'none'}, "
-                f"unexpected keys {unexpected or 'none'}"
-            )
-        for key, value in state.items():
-            if tuple(value.shape) != tuple(own[key].shape):
-                raise ValueError(
-                    f"{path}: {key!r} has shape {tuple(value.shape)}, ResNet8 expects "
-                    f"{tuple(own[key].shape)}"
-                )
-        self.load_state_dict(state)
+    def weight_layout(self) -> WeightLayout:
+        """ResNet-8 or DroNet keys (``backbone.*``; the dense layers ignored), or DroNet's Keras 2
+        HDF5 (:data:`KERAS_NAMES`). Gray weights are spread over RGB when ``in_channels=3`` (see
+        the module docstring); RGB weights do not fit a gray net."""
+        return WeightLayout(what="ResNet-8", strict=True, convert=_resnet8_from_published)
 
     def forward_frames(self, x: Tensor) -> Tensor:
         x = self.pool(self.conv1(x))
@@ -267,3 +233,106 @@ class DroNet(nn.Module):
         # Keras flattens channels-last maps: H, W, C order, which its dense kernels expect.
         flat = self.dropout(torch.flatten(maps.permute(0, 2, 3, 1), start_dim=1))
         return self.steering(flat), torch.sigmoid(self.collision(flat))
+
+    def weight_layout(self) -> WeightLayout:
+        """DroNet keys, or DroNet's Keras 2 HDF5 (``model_weights.h5``, :data:`KERAS_NAMES`)."""
+
+        def convert(state: dict[str, Tensor], module: nn.Module) -> dict[str, Tensor]:
+            return dronet_state_from_keras(state) if _is_keras(state) else state
+
+        return WeightLayout(what="DroNet", strict=True, convert=convert)
+
+
+def _is_keras(state: Mapping[str, Tensor]) -> bool:
+    """Keys ``layer/weight``, as :func:`ttczoo.models.weights.read_weights` reads a Keras file."""
+    return bool(state) and all("/" in k for k in state)
+
+
+def _keras_shape(kind: str, torch_shape: tuple[int, ...]) -> tuple[int, ...]:
+    """The Keras shape of a weight whose PyTorch shape is ``torch_shape``."""
+    if kind == "conv":
+        out, inp, kh, kw = torch_shape
+        return kh, kw, inp, out
+    if kind == "dense":
+        return tuple(reversed(torch_shape))
+    return torch_shape
+
+
+def _to_torch(kind: str, keras: Tensor) -> Tensor:
+    if kind == "conv":
+        return keras.permute(3, 2, 0, 1)  # (kh, kw, in, out) -> (out, in, kh, kw)
+    if kind == "dense":
+        return keras.T  # (in, out) -> (out, in)
+    return keras
+
+
+def dronet_state_from_keras(keras: Mapping[str, Tensor]) -> dict[str, Tensor]:
+    """DroNet's Keras 2 weights (``layer/weight`` keys) -> a ``DroNet(in_channels=1)`` state dict.
+
+    Keras kernels are ``(kh, kw, in, out)`` (conv) and ``(in, out)`` (dense); BatchNormalization
+    holds ``gamma, beta, moving_mean, moving_variance``. Keras flattens channels-last maps in H, W,
+    C order before its dense layers, and :meth:`DroNet.forward` flattens in the same order, so the
+    dense kernels need a transpose only.
+
+    Raises:
+        KeyError: A layer or weight DroNet needs is missing (named, with the PyTorch key).
+        ValueError: A shape differs (layer, expected, found), or a layer with weights DroNet lacks.
+    """
+    layers: dict[str, dict[str, Tensor]] = {}
+    for key, value in keras.items():
+        layer, _, weight = key.rpartition("/")
+        layers.setdefault(layer, {})[weight] = value
+    with torch.device("meta"):
+        target = DroNet(in_channels=1).state_dict()
+    state: dict[str, Tensor] = {}
+    for module, layer in KERAS_NAMES.items():
+        prefix = module if module in ("steering", "collision") else f"backbone.{module}"
+        is_bn = f"{prefix}.running_mean" in target
+        if layer not in layers:
+            raise KeyError(
+                f"no weights for Keras layer {layer!r} (PyTorch {prefix!r}); "
+                f"layers with weights: {', '.join(sorted(layers)) or '(none)'}"
+            )
+        for suffix, keras_name in (_BATCH_NORM if is_bn else _CONV_OR_DENSE).items():
+            key = f"{prefix}.{suffix}"
+            shape = tuple(target[key].shape)
+            kind = "vector" if len(shape) == 1 else ("conv" if len(shape) == 4 else "dense")
+            if keras_name not in layers[layer]:
+                raise KeyError(
+                    f"Keras layer {layer!r} has no {keras_name!r} (needed for {key!r}); "
+                    f"it holds {', '.join(sorted(layers[layer]))}"
+                )
+            value = layers[layer][keras_name]
+            expected = _keras_shape(kind, shape)
+            if tuple(value.shape) != expected:
+                raise ValueError(
+                    f"Keras layer {layer!r} weight {keras_name!r}: expected shape "
+                    f"{expected}, found {tuple(value.shape)}"
+                )
+            state[key] = _to_torch(kind, value.float()).contiguous()
+        if is_bn:
+            state[f"{prefix}.num_batches_tracked"] = torch.tensor(0, dtype=torch.long)
+    unknown = sorted(set(layers) - set(KERAS_NAMES.values()))
+    if unknown:
+        raise ValueError(f"Keras layers with weights that DroNet lacks: {unknown}")
+    return state
+
+
+def _resnet8_from_published(state: dict[str, Tensor], module: nn.Module) -> dict[str, Tensor]:
+    """ResNet-8 keys from a Keras file or a DroNet state dict, with the stem fitted to RGB."""
+    if _is_keras(state):
+        state = dronet_state_from_keras(state)
+    if any(k.startswith("backbone.") for k in state):  # a DroNet state dict
+        state = {k[len("backbone.") :]: v for k, v in state.items() if k.startswith("backbone.")}
+    stem = state.get("conv1.weight")
+    channels = module.input_spec.channels
+    if stem is not None and stem.ndim == 4 and stem.shape[1] != channels:
+        if stem.shape[1] == 1 and channels == 3:
+            luma = stem.new_tensor(_GRAY_WEIGHTS).view(1, 3, 1, 1)
+            state = {**state, "conv1.weight": stem * luma}
+        else:
+            raise ValueError(
+                f"conv1.weight has {stem.shape[1]} input channel(s); this ResNet8 takes "
+                f"{channels} (only gray -> RGB is converted)"
+            )
+    return state

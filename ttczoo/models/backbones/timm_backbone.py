@@ -1,4 +1,4 @@
-"""Any timm model as a frame-wise backbone: ``timm/<model_name>``.
+"""Any timm model as a frame-wise backbone: ``timm`` with ``model_name``.
 
 timm is Wightman, *PyTorch Image Models* (github.com/huggingface/pytorch-image-models, Apache-2.0);
 each architecture cites its own paper (``timm/resnet18``: He et al., CVPR 2016). The model is
@@ -7,9 +7,8 @@ stage's feature maps, with the input spec (mean, std, default size) of timm's pr
 
     (B,T,3,H,W) -fold-> (B*T,3,H,W) -timm features, last stage-> (B*T,C',h,w) -unfold-> (B,T,C',h,w)
 
-The registry resolves the prefix: ``BACKBONES.get("timm/resnet18.a1_in1k")`` is
-:class:`TimmBackbone` bound to ``"resnet18.a1_in1k"``; an unknown name suggests close ones from
-``timm.list_models()``.
+In a config: ``backbone: timm`` with ``backbone_args: {model_name: resnet18.a1_in1k}``; an
+unknown name suggests close ones from ``timm.list_models()``.
 
 Weights: random (timm's initialisation) unless ``pretrained`` names a local timm checkpoint (a state
 dict in a ``.pth``/``.bin``, or ``.safetensors``, as timm or the Hugging Face hub ship them) of the
@@ -19,22 +18,17 @@ Nothing is downloaded: timm's own ``pretrained=True`` is never used.
 
 from __future__ import annotations
 
-import warnings
+import difflib
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from torch import Tensor
+from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import FrameBackbone
-from ttczoo.models.backbones.weights import (
-    LoadReport,
-    load_state_dict_into,
-    read_state_dict,
-    resolve_weights,
-)
+from ttczoo.models.parts import BACKBONES
 from ttczoo.models.spec import IMAGENET_MEAN, IMAGENET_STD, InputSpec
-from ttczoo.registry import BACKBONES
+from ttczoo.models.weights import WeightLayout
 
 __all__ = ["TimmBackbone", "is_timm_model", "timm_model_names"]
 
@@ -82,11 +76,9 @@ def match_checkpoint_keys(own: Iterable[str], file_keys: Iterable[str]) -> dict[
     return mapping
 
 
-@BACKBONES.register_prefix(
-    "timm/", exists=is_timm_model, choices=timm_model_names, example="resnet18"
-)
+@BACKBONES.register("timm")
 class TimmBackbone(FrameBackbone):
-    """``timm/<model_name>``: a timm model's last feature stage applied to every frame.
+    """``timm``: a timm model's last feature stage applied to every frame.
 
     Args:
         model_name: A timm model name, optionally with a pretrained tag (``"resnet18.a1_in1k"``).
@@ -97,22 +89,26 @@ class TimmBackbone(FrameBackbone):
 
     def __init__(
         self,
-        model_name: str,
+        model_name: str = "resnet18",
         image_size: int | None = None,
         pretrained: str | None = None,
         **timm_kwargs: Any,
     ) -> None:
         import timm
 
+        if not is_timm_model(str(model_name)):
+            close = difflib.get_close_matches(str(model_name), timm_model_names(), n=3)
+            hint = f"; did you mean {' or '.join(map(repr, close))}?" if close else ""
+            raise ValueError(f"timm has no model {model_name!r}{hint} (timm.list_models())")
         reserved = sorted(set(timm_kwargs) & set(_RESERVED))
         if reserved:
             raise TypeError(
-                f"timm/{model_name}: {', '.join(map(repr, reserved))} are set by the backbone "
+                f"timm {model_name}: {', '.join(map(repr, reserved))} are set by the backbone "
                 "(pretrained takes a local file; features_only/out_indices give the last stage)"
             )
         if pretrained is not None and not isinstance(pretrained, (str, Path)):
             raise TypeError(
-                f"timm/{model_name}: pretrained takes the path of a local checkpoint, got "
+                f"timm {model_name}: pretrained takes the path of a local checkpoint, got "
                 f"{pretrained!r}; nothing is downloaded"
             )
         cfg = timm.models.get_pretrained_cfg(model_name)
@@ -126,7 +122,7 @@ class TimmBackbone(FrameBackbone):
             )
         except TypeError as e:  # a keyword this timm model does not take: say whose it is
             raise TypeError(
-                f"timm/{model_name} does not take {', '.join(map(repr, sorted(timm_kwargs)))} "
+                f"timm {model_name} does not take {', '.join(map(repr, sorted(timm_kwargs)))} "
                 f"as given ({e}); backbone_args are timm.create_model's keyword arguments "
                 "(e.g. in_chans, drop_rate, drop_path_rate) plus image_size and pretrained"
             ) from None
@@ -144,7 +140,7 @@ class TimmBackbone(FrameBackbone):
         self.channels_last_output = str(getattr(fmt, "value", fmt)) == "NHWC"
         self.pretrained = pretrained
         if pretrained is not None:
-            self.load_pretrained(resolve_weights(pretrained))
+            self.load_pretrained(pretrained)
 
     def forward_frames(self, x: Tensor) -> Tensor:
         out = self.model(x)[-1]
@@ -155,31 +151,26 @@ class TimmBackbone(FrameBackbone):
         _, h, w = super().feature_shape(1)
         return num_frames, h, w
 
-    def load_pretrained(self, path: str | Path) -> LoadReport:
-        """Load a local timm checkpoint of the whole model into the features model.
+    def weight_layout(self) -> WeightLayout:
+        """A local timm checkpoint of the whole model, renamed to the features model's keys.
 
         Keys the features model has no place for (classifier, head, later stages) are dropped
         with a warning that names them; every features-model key must be in the file.
-
-        Raises:
-            FileNotFoundError: If there is no such file.
-            ValueError: If a key is missing or a tensor's shape differs (the message names it).
         """
         what = f"timm {self.model_name}"
-        state = read_state_dict(path, what=what)
-        mapping = match_checkpoint_keys(self.model.state_dict(), state)
-        dropped = [k for k in state if k not in mapping]
-        renamed = {mapping[k]: v for k, v in state.items() if k in mapping}
-        if not renamed:
-            renamed = state  # let the loader say that nothing fits
-        report = load_state_dict_into(self.model, renamed, source=path, what=what, strict=True)
-        if dropped:
-            warnings.warn(
-                f"{path}: dropped {dropped} (not part of {what}'s features model)",
-                UserWarning,
-                stacklevel=2,
-            )
-        return LoadReport(report.missing, report.unexpected, dropped)
+
+        def rename(state: dict[str, Tensor], module: nn.Module) -> dict[str, Tensor]:
+            # File keys matched to the features model's become this module's ("model." + key);
+            # the rest keep their names, fit nothing, and are dropped.
+            mapping = match_checkpoint_keys(module.model.state_dict(), state)
+            return {(f"model.{mapping[k]}" if k in mapping else k): v for k, v in state.items()}
+
+        return WeightLayout(
+            what=what,
+            strict=True,
+            drop_unmatched=f"not part of {what}'s features model",
+            convert=rename,
+        )
 
 
 def _per_channel(values: Iterable[float], channels: int) -> tuple[float, ...]:

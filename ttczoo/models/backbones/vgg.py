@@ -13,12 +13,10 @@ downloaded.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from torch import nn
 
 from ttczoo.models.backbones.features import FeaturesBackbone
-from ttczoo.registry import BACKBONES
+from ttczoo.models.parts import BACKBONES
 
 __all__ = ["VGG16", "make_vgg16_features"]
 
@@ -71,22 +69,3 @@ class VGG16(FeaturesBackbone):
         # Convs keep the size (3x3, padding 1); each of the 5 pools floors a halving.
         h, w = self.input_spec.image_size
         return num_frames, h // 32, w // 32
-
-    def load_pretrained(self, path: str | Path) -> tuple[list[str], list[str]]:
-        """Load ``features.*`` from a torchvision-format VGG-16 state dict file.
-
-        ``classifier.*`` keys are ignored. Missing and other unexpected keys are reported with a
-        warning that names them.
-
-        Returns:
-            ``(missing_keys, unexpected_keys)``.
-
-        Raises:
-            FileNotFoundError: If there is no such file.
-            ValueError: If no ``features.*`` key is in the file, or a tensor's shape differs.
-        """
-        report = super().load_pretrained(path)
-        return report.missing, report.unexpected
-
-
-vgg16 = VGG16  # the registered name, for code that imports it as the old factory function

@@ -1,0 +1,206 @@
+"""``python -m ttczoo data``: what a data configuration yields, read as ``fit`` reads it (the
+data follows ``model.num_frames`` / ``model.horizon_s``), and its text summary."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+
+import numpy as np
+import pytest
+
+from tests.conftest import periodic_labels, write_tiny_recording
+from tests.data.helpers import write_h5, write_video
+from ttczoo.cli import main as ttczoo_main
+from ttczoo.cli.data import describe, main
+from ttczoo.data.datamodule import ClipDataModule
+from ttczoo.data.sources import H5Windows, Recordings, Videos
+from ttczoo.world import WORLD_VERSION, SyntheticWorld
+from ttczoo.world.benchmark import BENCHMARKS, DataBenchmark
+
+
+def rows(out: str) -> dict[str, list[str]]:
+    """The split table: split -> [recordings, windows, samples, mean ttc_s]."""
+    return {
+        m.group(1): m.group(2).split()
+        for m in re.finditer(r"^(train|val|test) +(.*)$", out, flags=re.MULTILINE)
+    }
+
+
+def buckets(out: str) -> dict[str, list[int]]:
+    """The histogram: bucket label -> counts per split shown."""
+    return {
+        m.group(1): [int(c) for c in m.group(2).split()]
+        for m in re.finditer(r"^ *(\d+-\d+) +([\d ]+)$", out, flags=re.MULTILINE)
+    }
+
+
+@pytest.fixture
+def recordings(tmp_path):
+    """Six recordings whose early frames have targets: the window count depends on num_frames."""
+    root = tmp_path / "recordings"
+    for r in range(6):
+        write_tiny_recording(root / f"rec_{r}", periodic_labels(40, period=10), seed=r)
+    return root
+
+
+def test_the_h5_source_and_the_model_frames(tmp_path, capsys):
+    path = write_h5(tmp_path / "train.h5", num_windows=20)
+    ttczoo_main(
+        [
+            "data",
+            "--data.source",
+            f"{{class_path: H5Windows, init_args: {{files: {{train: {path}}}}}}}",
+            "--model.num_frames",
+            "2",
+        ]
+    )
+    out = capsys.readouterr().out
+    # 15% of the 20 windows are held out for validation (the file has no recordings)
+    table = rows(out)
+    assert table["train"][:3] == ["1", "17", "17"] and table["val"][:3] == ["1", "3", "3"]
+    assert table["test"] == ["0", "-", "-", "-"]
+    assert sum(c[0] for c in buckets(out).values()) == 17
+    assert f".h5 windows (train: {path}); target mean" in out
+
+
+def test_a_config_as_fit_reads_it_with_overrides(recordings, tmp_path, capsys):
+    config = tmp_path / "data.yaml"
+    config.write_text(
+        "model:\n  num_frames: 4\n  horizon_s: 3.0\n"
+        f"data:\n  source:\n    class_path: Recordings\n    init_args: {{path: {recordings}}}\n"
+    )
+    source = Recordings(str(recordings))
+
+    def expected(**kwargs) -> dict[str, int]:
+        data = ClipDataModule(dataclasses.replace(source, **kwargs.pop("source", {})), **kwargs)
+        return {s: len(data.windows(s)) for s in ("train", "val", "test")}
+
+    def shown() -> dict[str, int]:
+        return {s: int(v[1]) for s, v in rows(capsys.readouterr().out).items()}
+
+    main(["--config", str(config)])
+    assert shown() == expected(num_frames=4, horizon_s=3.0)
+    main(["--config", str(config), "--model.num_frames", "7"])  # the command line wins
+    assert shown() == expected(num_frames=7, horizon_s=3.0) != expected(num_frames=4, horizon_s=3.0)
+    main(
+        [
+            "--config",
+            str(config),
+            "--data.eval_window_step",
+            "2",
+            "--data.source.val_fraction",
+            "0.4",
+        ]
+    )
+    assert shown() == expected(
+        num_frames=4, horizon_s=3.0, eval_window_step=2, source={"val_fraction": 0.4}
+    )
+
+
+def test_another_source_on_the_command_line_replaces_the_configured_one(
+    recordings, tmp_path, capsys
+):
+    config = tmp_path / "paper.yaml"
+    config.write_text(
+        "data:\n  source:\n    class_path: H5Windows\n"
+        "    init_args: {files: {test: missing.h5}, channel_order: bgr}\n"
+    )
+    main(
+        [
+            "--config",
+            str(config),
+            "--data.source",
+            "Recordings",
+            "--data.source.path",
+            str(recordings),
+        ]
+    )
+    assert f"{recordings}: 6 recordings, 240 frames" in capsys.readouterr().out
+
+
+def test_the_histogram_covers_the_horizon(recordings, capsys):
+    main(
+        [
+            "--data.source",
+            "Recordings",
+            "--data.source.path",
+            str(recordings),
+            "--model.horizon_s",
+            "2.5",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert list(buckets(out)) == ["0-1", "1-2", "2-3"]  # whole seconds up to the horizon
+    data = ClipDataModule(Recordings(str(recordings)), horizon_s=2.5)
+    counts = buckets(out)
+    for k, split in enumerate(("train", "val", "test")):
+        assert [counts[b][k] for b in counts] == [
+            c for _, _, c in data.windows(split).histogram([0, 1, 2, 3])
+        ]
+
+
+@pytest.fixture
+def tiny_world(tmp_path, monkeypatch):
+    """A tiny world, generated in this test's TTCZOO_HOME (serially: no worker processes)."""
+    monkeypatch.setenv("TTCZOO_HOME", str(tmp_path / "home"))
+    world = SyntheticWorld(num_recordings=4, duration_s=3.0, image_size=16)
+    world.generate(progress=False, workers=1)
+    return world
+
+
+def test_the_default_source_is_the_synthetic_world(tiny_world, capsys):
+    main(
+        [
+            "--data.source.num_recordings",
+            "4",
+            "--data.source.duration_s",
+            "3.0",
+            "--data.source.image_size",
+            "16",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert f"synthetic world {tiny_world.cache_key()} (seed 0): 4 recordings, 120 frames" in out
+
+
+def test_a_benchmark_fixes_the_split_and_scores_every_test_window(tiny_world, monkeypatch, capsys):
+    split = dataclasses.replace(tiny_world, val_fraction=0.25, test_fraction=0.25)
+    bench = DataBenchmark("tiny-synth", 1, split, WORLD_VERSION)
+    monkeypatch.setitem(BENCHMARKS, bench.name, bench)
+    args = ["--data.source", "Benchmark", "--data.source.name", "tiny-synth"]
+    main([*args, "--data.eval_window_step", "3", "--model.num_frames", "2"])
+    table = rows(capsys.readouterr().out)
+    every = ClipDataModule(split, num_frames=2)
+    assert int(table["test"][1]) == len(every.windows("test"))
+    assert int(table["val"][1]) < len(every.windows("val"))
+    with pytest.raises(SystemExit):
+        main([*args, "--data.source.test_fraction", "0.5"])
+    assert "test_fraction" in capsys.readouterr().err
+
+
+def test_summary_of_an_h5_source(tmp_path):
+    path = write_h5(tmp_path / "6ImageTest.h5")
+    text = describe(ClipDataModule(H5Windows(files={"test": str(path)})))
+    assert rows(text)["test"] == ["1", "12", "12", "3.050"]
+    assert rows(text)["train"] == ["0", "-", "-", "-"]
+    assert buckets(text) == {f"{k}-{k + 1}": [2] for k in range(6)}
+    assert text.endswith(f".h5 windows (test: {path}); target mean 2.500 s, std 1.200 s (train)")
+
+
+def test_summary_of_stereo_recordings_counts_samples(recordings):
+    data = ClipDataModule(Recordings(str(recordings)), num_frames=2)
+    table = rows(describe(data))
+    windows = int(table["train"][1])
+    assert int(table["train"][2]) == 2 * windows  # the right camera doubles training samples
+    assert table["val"][1] == table["val"][2]
+    mean = np.mean(data.windows("train").ttc_s)
+    assert table["train"][3] == f"{mean:.3f}"
+
+
+def test_summary_of_unlabelled_videos(tmp_path):
+    write_video(tmp_path / "front.avi", 10, fps=10.0)
+    write_video(tmp_path / "hall.avi", 14, fps=10.0)
+    text = describe(ClipDataModule(Videos(str(tmp_path), store_size=16), num_frames=3))
+    assert "2 recordings, 24 frames" in text and "(2 unlabelled: predict only)" in text
+    assert "target mean 0.000 s" in text

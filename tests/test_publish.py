@@ -1,0 +1,622 @@
+"""Publishing into the zoo (``ttczoo/publish.py``): a run's checkpoint -> an entry whose metrics
+come from a test run of the written file, and the paper's weights -> the cache.
+
+fit (one tiny run, shared) -> add_checkpoint -> manifest with computed metrics -> ``test
+--config zoo:NAME`` reproduces them -> ``fit --config zoo:NAME`` fine-tunes the entry.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+import ttczoo
+import ttczoo.zoo
+from tests.zoo.helpers import (
+    QUIET,
+    TINY_ARCH,
+    TINY_MEAN,
+    TINY_PARAMETERS,
+    TINY_WORLD,
+    flip_byte,
+    multistream_state,
+    tiny_net,
+    tiny_run,
+    torchvision_vgg16_state,
+)
+from ttczoo.cli import main as ttczoo_main
+from ttczoo.cli.train import run_training
+from ttczoo.convert.nearcollision import convert_nearcollision
+from ttczoo.models import create_model
+from ttczoo.models.parts import BACKBONES
+from ttczoo.module import TTCModule
+from ttczoo.publish import (
+    add_checkpoint,
+    import_nearcollision,
+    save_safetensors,
+    source_from_config,
+    ttcnet_manifest,
+)
+from ttczoo.zoo import ZooError
+from ttczoo.zoo.core import ARCHITECTURE_KEYS, IMPORTED, cached_file, load_state
+from ttczoo.zoo.manifest import FORMAT_VERSION, validate
+from ttczoo.zoo.store import sha256_file
+
+NAME = "resnet8_concat3.tiny"
+MS = "msvgg16_concat6.nearcollision"
+VOC = "vgg16_voc.nearcollision"
+MEAN = 2.98
+
+
+@pytest.fixture(autouse=True)
+def _repo_zoo(tmp_path, monkeypatch) -> None:
+    """The repo's zoo, online; the test's own working directory (Lightning makes ``runs/``)."""
+    monkeypatch.delenv("TTCZOO_ZOO_DIR", raising=False)
+    monkeypatch.delenv("TTCZOO_OFFLINE", raising=False)
+    monkeypatch.chdir(tmp_path)
+
+
+# --- a run's checkpoint -> a zoo entry ------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """The tiny run on six tiny recordings (trained once per session)."""
+    return tiny_run(tmp_path_factory, "recordings")
+
+
+@pytest.fixture(scope="module")
+def published(run, tmp_path_factory):
+    """The run published as ``resnet8_concat3.tiny`` into a zoo folder of this module's."""
+    folder = tmp_path_factory.mktemp("published")
+    with pytest.MonkeyPatch.context() as mp:  # module scope: before the per-test fixtures
+        mp.setenv("TTCZOO_HOME", str(folder / "home"))
+        mp.chdir(folder)
+        return add_checkpoint(
+            run.ckpt,
+            name=NAME,
+            description="tiny test entry",
+            licence="MIT",
+            citation="the test",
+            zoo_dir=folder / "zoo",
+            progress=False,
+        )
+
+
+@pytest.fixture
+def entry_zoo(published, monkeypatch) -> Path:
+    """The published entry's folder as the zoo."""
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", str(published.source.parent))
+    return published.source.parent
+
+
+def derived_checkpoint(ckpt: Path, out: Path, *, hp=None, dm_hp=None, state=None, drop=()) -> Path:
+    """A copy of a real run's checkpoint with some of its contents replaced or removed."""
+    data = torch.load(ckpt, map_location="cpu", weights_only=True)
+    data["hyper_parameters"].update(hp or {})
+    data["datamodule_hyper_parameters"].update(dm_hp or {})
+    if state is not None:
+        data["state_dict"] = state
+    for key in drop:
+        del data[key]
+    torch.save(data, out)
+    return out
+
+
+def test_add_writes_safetensors_and_a_computed_manifest(published, run, entry_zoo) -> None:
+    manifest = published
+    assert manifest.source == entry_zoo / f"{NAME}.yaml" and manifest.migrated_from is None
+    assert yaml.safe_load(manifest.source.read_text())["format_version"] == FORMAT_VERSION
+    weights = entry_zoo / f"{NAME}.safetensors"
+    assert manifest.file == {
+        "path": weights.name,
+        "sha256": sha256_file(weights),
+        "size": weights.stat().st_size,
+        "format": "safetensors",
+    }
+    assert weights.read_bytes()[:1] != b"\x80" and weights.read_bytes()[:2] != b"PK"
+    from safetensors import safe_open
+
+    with safe_open(str(weights), framework="pt") as f:
+        assert f.metadata() == {"ttczoo_entry": NAME}  # one key: the same weights, the same hash
+    m = manifest.model
+    assert {k: m[k] for k in ARCHITECTURE_KEYS} == {
+        "backbone": "resnet8",
+        "backbone_args": {"in_channels": 3, "image_size": 16},
+        "fuser": "concat",
+        "fuser_args": {},
+        "head": "regression",
+        "head_args": {"hidden_features": 8},
+        "num_frames": 3,
+        "horizon_s": 6.0,
+    }
+    hp = torch.load(run.ckpt, map_location="cpu", weights_only=True)["hyper_parameters"]
+    assert m["target_mean"] == pytest.approx(hp["target_mean"], abs=1e-6)
+    net = ttczoo.zoo.load(NAME)
+    assert m["parameters"] == sum(p.numel() for p in net.parameters())
+    assert manifest.input["image_size"] == [16, 16] and manifest.input["fps"] == 10.0
+    assert manifest.input["frame_stride"] == 1 and manifest.input["channels"] == 3
+    metrics = manifest.metrics
+    assert metrics["split"] == "test" and metrics["samples"] > 0
+    assert sum(b["samples"] for b in metrics["buckets"].values()) == metrics["samples"]
+    assert list(metrics["buckets"]) == ["0-1", "1-2", "2-3", "3-4", "4-5", "5-6"]
+    assert 0.0 < metrics["mae_s"] < 6.0 and metrics["baseline_mae_s"] > 0
+    assert "coverage90" not in metrics  # a regression head says nothing of its uncertainty
+    trained = manifest.data["trained_on"]
+    label = (
+        f"Recordings(val_fraction=0.15, test_fraction=0.15, split_seed=0, path={run.recordings})"
+    )
+    assert trained["data"] == metrics["benchmark"] == label
+    assert trained["checkpoint"] == "last.ckpt" and trained["epochs"] == 1
+    assert trained["config"] == str(run.ckpt.parent.parent / "config.yaml")
+    assert trained["ttczoo_version"] == ttczoo.__version__
+    # The published weights are the run's: the checkpoint's net.* tensors.
+    state = torch.load(run.ckpt, map_location="cpu", weights_only=True)["state_dict"]
+    assert {f"net.{k}" for k in net.state_dict()} == {k for k in state if k.startswith("net.")}
+    for key, value in net.state_dict().items():
+        torch.testing.assert_close(value, state["net." + key], rtol=0, atol=0)
+
+
+def test_add_refuses_to_replace_an_entry_unless_told(published, run, tmp_path) -> None:
+    with pytest.raises(ZooError, match=rf"{NAME}.yaml exists; pass overwrite=True"):
+        add_checkpoint(
+            run.ckpt,
+            name=NAME,
+            description="x",
+            licence="x",
+            citation="x",
+            zoo_dir=published.source.parent,
+        )
+    copy = tmp_path / "zoo"
+    shutil.copytree(published.source.parent, copy)
+    again = add_checkpoint(
+        run.ckpt,
+        name=NAME,
+        description="again",
+        licence="MIT",
+        citation="the test",
+        zoo_dir=copy,
+        progress=False,
+        overwrite=True,
+    )
+    assert again.description == "again" and again.metrics == published.metrics
+    assert again.file["size"] == published.file["size"]
+    old, new = (
+        load_state(m.source.parent / f"{NAME}.safetensors", NAME) for m in (published, again)
+    )
+    assert old.keys() == new.keys() and all(torch.equal(v, new[k]) for k, v in old.items())
+
+
+def test_test_on_the_entry_reproduces_the_manifest_mae(published, run, entry_zoo) -> None:
+    """``python -m ttczoo test --config zoo:NAME --data.source Recordings --data.source.path``."""
+    cli = run_training(
+        [
+            "test",
+            "--config",
+            f"zoo:{NAME}",
+            "--data.source",
+            "Recordings",
+            "--data.source.path",
+            str(run.recordings),
+            *QUIET,
+        ]
+    )
+    results = cli.model.test_results["model"]
+    assert results["mae"] == pytest.approx(published.metrics["mae_s"], abs=1e-4)
+    assert int(results["count"]) == published.metrics["samples"]
+    base = cli.model.test_results["constant_baseline"]["mae"]
+    assert base == pytest.approx(published.metrics["baseline_mae_s"], abs=1e-4)
+    # The entry's config reached the data through the model: its frames, not the default 6.
+    assert cli.datamodule.num_frames == 3
+    assert cli.model.target_mean == pytest.approx(published.model["target_mean"], abs=1e-6)
+
+
+def test_fit_fine_tunes_the_entry_and_its_checkpoint_needs_no_zoo(
+    published, run, entry_zoo, tmp_path, monkeypatch
+) -> None:
+    """``python -m ttczoo fit --config zoo:NAME ...`` starts from the entry's weights."""
+    start = ttczoo.zoo.load(NAME).state_dict()
+    data = ["--data.source", "Recordings", "--data.source.path", str(run.recordings)]
+    ttczoo_main(
+        [
+            "fit",
+            "--config",
+            f"zoo:{NAME}",
+            *data,
+            "--trainer.max_steps",
+            "2",
+            "--trainer.limit_val_batches",
+            "1",
+            "--trainer.default_root_dir",
+            str(tmp_path),
+            "--checkpoint.dirpath",
+            str(tmp_path / "tuned"),
+            *QUIET,
+        ]
+    )
+    ckpt = tmp_path / "tuned" / "last.ckpt"
+    saved = torch.load(ckpt, map_location="cpu", weights_only=True)
+    assert saved["global_step"] == 2
+    tuned = {k.removeprefix("net."): v for k, v in saved["state_dict"].items()}
+    assert tuned.keys() == start.keys()
+    assert any(not torch.equal(start[k], tuned[k]) for k in start)  # trained: two SGD steps
+    # ... from the entry, not from a new initialisation: every weight is still near the entry's.
+    moved = max(
+        float((tuned[k] - v).abs().max()) for k, v in start.items() if v.is_floating_point()
+    )
+    assert moved < 0.05, moved
+    assert torch.equal(tuned["target_mean"], start["target_mean"])
+    # The fine-tuned checkpoint holds its weights and mean: no zoo is needed to load it.
+    hp = saved["hyper_parameters"]
+    assert hp["init_weights"] is None
+    assert hp["target_mean"] == pytest.approx(published.model["target_mean"], abs=1e-6)
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", str(tmp_path / "empty"))
+    module = TTCModule.load_from_checkpoint(ckpt)
+    assert module.hparams.num_frames == 3
+    for k, v in module.net.state_dict().items():
+        torch.testing.assert_close(v, tuned[k], rtol=0, atol=0)
+    # test --ckpt_path and nothing else about the model: the data takes the checkpoint's frames.
+    tested = run_training(["test", *data, "--ckpt_path", str(ckpt), *QUIET])
+    assert tested.datamodule.num_frames == 3
+    assert "test/mae" in tested.trainer.callback_metrics
+
+
+def test_gaussian_entry_reports_interval_coverage(run, tmp_path) -> None:
+    """A gaussian head's entry also gets NLL and the 90% interval's coverage."""
+    hp = torch.load(run.ckpt, map_location="cpu", weights_only=True)["hyper_parameters"]
+    torch.manual_seed(0)
+    net = create_model(
+        hp["backbone"],
+        hp["fuser"],
+        "gaussian",
+        num_frames=hp["num_frames"],
+        backbone_args=hp["backbone_args"],
+        head_args=hp["head_args"],
+        target_mean=hp["target_mean"],
+    )
+    ckpt = derived_checkpoint(
+        run.ckpt,
+        tmp_path / "gaussian.ckpt",
+        hp={"head": "gaussian"},
+        state={f"net.{k}": v for k, v in net.state_dict().items()},
+    )
+    manifest = add_checkpoint(
+        ckpt,
+        name="resnet8_concat3_gaussian.tiny",
+        description="tiny gaussian",
+        licence="MIT",
+        citation="the test",
+        zoo_dir=tmp_path / "zoo",
+        progress=False,
+    )
+    metrics = manifest.metrics
+    assert manifest.model["head"] == "gaussian"
+    assert 0.0 <= metrics["coverage90"] <= 1.0 and metrics["nll"] == metrics["nll"]
+    validate(manifest.data)
+
+
+def _world_checkpoint(run, out: Path) -> Path:
+    """The recordings run's checkpoint as if it had trained on the tiny synthetic world."""
+    from ttczoo.world import SyntheticWorld
+
+    world = SyntheticWorld(**TINY_WORLD)
+    return derived_checkpoint(run.ckpt, out, dm_hp={"source": world.config()})
+
+
+def test_add_rebuilds_a_synthetic_world_from_the_checkpoint(run, tmp_path, monkeypatch) -> None:
+    """The data comes back from the checkpoint's ``source`` config alone: here a synthetic world
+    (generated in this process beforehand; ``add`` finds it by the cache key of the rebuilt
+    world, so the config must round-trip to the same world)."""
+    from ttczoo.world import SyntheticWorld
+
+    world = SyntheticWorld(**TINY_WORLD)
+    world.generate(workers=1, progress=False)  # into this test's TTCZOO_HOME, in-process
+    ckpt = _world_checkpoint(run, tmp_path / "world.ckpt")
+    manifest = add_checkpoint(
+        ckpt,
+        name="resnet8_concat3.world",
+        description="tiny world",
+        licence="MIT",
+        citation="the test",
+        zoo_dir=tmp_path / "zoo",
+        progress=False,
+    )
+    assert manifest.metrics["benchmark"].startswith("SyntheticWorld(")
+    assert "seed=7" in manifest.metrics["benchmark"] and manifest.metrics["samples"] > 0
+    assert manifest.data["trained_on"]["data"] == manifest.metrics["benchmark"]
+
+
+@pytest.mark.slow
+def test_add_a_run_trained_on_a_synthetic_world(tmp_path_factory, tmp_path, monkeypatch) -> None:
+    """A real run on the tiny world, published (this crashed before the data sources)."""
+    world_run = tiny_run(tmp_path_factory, "world")
+    monkeypatch.setenv("TTCZOO_HOME", str(world_run.home))  # the world is generated there
+    manifest = add_checkpoint(
+        world_run.ckpt,
+        name="resnet8_concat3.world",
+        description="tiny world run",
+        licence="MIT",
+        citation="the test",
+        zoo_dir=tmp_path / "zoo",
+        progress=False,
+    )
+    assert manifest.metrics["benchmark"].startswith("SyntheticWorld(")
+    assert manifest.metrics["samples"] > 0 and manifest.model["num_frames"] == 3
+    # And the entry reproduces its MAE on that world, the data given as the run gave it.
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", str(tmp_path / "zoo"))
+    cli = run_training(["test", "--config", "zoo:resnet8_concat3.world", *world_run.data, *QUIET])
+    mae = cli.model.test_results["model"]["mae"]
+    assert mae == pytest.approx(manifest.metrics["mae_s"], abs=1e-4)
+
+
+@pytest.mark.parametrize("damage", ["other head", "extra key"])
+def test_add_names_weights_that_do_not_fit(run, tmp_path, damage) -> None:
+    state = torch.load(run.ckpt, map_location="cpu", weights_only=True)["state_dict"]
+    hp = {}
+    if damage == "other head":
+        hp["head"] = "gaussian"
+    else:
+        state["net.ema_scale"] = torch.ones(1)
+    ckpt = derived_checkpoint(run.ckpt, tmp_path / "run.ckpt", hp=hp, state=state)
+    with pytest.raises(ZooError) as err:
+        add_checkpoint(
+            ckpt, name="tiny.bad", description="x", licence="x", citation="x",
+            zoo_dir=tmp_path / "zoo",
+        )  # fmt: skip
+    message = str(err.value)
+    assert message.startswith(f"{ckpt}: its net.* weights do not fit the architecture")
+    assert ("ema_scale" if damage == "extra key" else "shape mismatch: 'head.") in message
+    assert not (tmp_path / "zoo" / "tiny.bad.safetensors").exists()
+    assert not (tmp_path / "zoo" / "tiny.bad.yaml").exists()
+
+
+def test_add_refuses_what_is_no_run_checkpoint(run, tmp_path) -> None:
+    args = {"description": "x", "licence": "x", "citation": "x", "zoo_dir": tmp_path / "zoo"}
+    with pytest.raises(ZooError, match=r"name 'noseparator' must look like architecture.tag"):
+        add_checkpoint(run.ckpt, name="noseparator", **args)
+    with pytest.raises(ZooError, match="checkpoint not found: .*nope.ckpt"):
+        add_checkpoint(tmp_path / "nope.ckpt", name="a.b", **args)
+    plain = tmp_path / "plain.ckpt"
+    torch.save({"state_dict": {}}, plain)
+    with pytest.raises(ZooError, match="not a TTCModule checkpoint"):
+        add_checkpoint(plain, name="a.b", **args)
+    sourceless = derived_checkpoint(
+        run.ckpt, tmp_path / "sourceless.ckpt", drop=["datamodule_hyper_parameters"]
+    )
+    with pytest.raises(ZooError, match="holds no data source in its hyperparameters"):
+        add_checkpoint(sourceless, name="a.b", **args)
+    assert not (tmp_path / "zoo").exists()
+
+
+def test_source_from_config_round_trips_a_checkpoints_source(tmp_path) -> None:
+    from ttczoo.data.sources import Recordings
+    from ttczoo.world import SyntheticWorld
+
+    for source in (Recordings(str(tmp_path), test_fraction=0.3), SyntheticWorld(**TINY_WORLD)):
+        again = source_from_config(source.config())
+        assert type(again) is type(source) and again.config() == source.config()
+    short = source_from_config({"class_path": "Recordings", "init_args": {"path": "x"}})
+    assert isinstance(short, Recordings) and short.path == "x"
+
+
+def test_ttcnet_manifest_describes_the_net() -> None:
+    net, arch = tiny_net(), TINY_ARCH
+    data = ttcnet_manifest(
+        net,
+        name="x.tiny",
+        description="d",
+        architecture=arch,
+        fps=10.0,
+        frame_stride=2,
+        file_name="x.tiny.safetensors",
+        sha256="ab" * 32,
+        size=10,
+        licence="MIT",
+        citation="c",
+    )
+    validate(data)
+    assert data["model"] == {**arch, "target_mean": TINY_MEAN, "parameters": TINY_PARAMETERS}
+    assert data["input"] == {
+        "image_size": [32, 32],
+        "fps": 10.0,
+        "frame_stride": 2,
+        "channels": 3,
+        "channel_order": "rgb",
+        "mean": [0.0, 0.0, 0.0],
+        "std": [1.0, 1.0, 1.0],
+    }
+
+
+def test_publishing_the_same_weights_twice_gives_the_same_file(tmp_path) -> None:
+    state = {"w": torch.zeros(2)}
+    metadata = {"ttczoo_entry": "x.tiny"}  # what add_checkpoint writes: one key, a fixed order
+    hashes = {save_safetensors(state, tmp_path / f"{i}.safetensors", metadata) for i in range(20)}
+    assert len(hashes) == 1
+
+
+def test_save_safetensors_is_atomic_and_returns_the_hash(tmp_path) -> None:
+    state = {"a": torch.arange(6.0).view(2, 3).t(), "b": torch.tensor([1, 2])}  # a is a view
+    path = tmp_path / "sub" / "w.safetensors"
+    sha, size = save_safetensors(state, path, {"k": "v"})
+    assert (sha, size) == (sha256_file(path), path.stat().st_size)
+    assert sorted(p.name for p in path.parent.iterdir()) == ["w.safetensors"]  # no .tmp left
+    assert path.stat().st_mode & 0o777 == 0o644
+    loaded = load_state(path, "x")
+    assert all(torch.equal(loaded[k], v) for k, v in state.items())
+
+
+# --- the paper's weights -> the cache (``zoo import nearcollision``) ------------------------
+#
+# The authors' files are torch pickles of plain state dicts; the tests write random tensors in
+# both layouts at full size (the dense layer fixes 224 px inputs), once per module.
+
+
+@pytest.fixture(scope="module")
+def sources(tmp_path_factory) -> dict[str, Path]:
+    folder = tmp_path_factory.mktemp("authors")
+    files = {
+        "ms": folder / "NearCollision_6frames.pth",
+        "voc": folder / "vgg16_voc.pth",
+        "imagenet": folder / "vgg16_imagenet.pth",
+    }
+    torch.save(multistream_state(), files["ms"])
+    torch.save(torchvision_vgg16_state(20), files["voc"])
+    torch.save(torchvision_vgg16_state(1000), files["imagenet"])
+    return files
+
+
+def test_before_import_the_error_says_how() -> None:
+    target = cached_file(ttczoo.zoo.info(MS))
+    with pytest.raises(ZooError) as err:
+        ttczoo.zoo.load(MS)
+    message = str(err.value)
+    assert "is not redistributable" in message and "github.com/aashi7/NearCollision" in message
+    assert f"python -m ttczoo zoo import nearcollision FILE --mean 2.98 --name {MS}" in message
+    assert str(target) in message
+    with pytest.raises(ZooError, match=rf"zoo import nearcollision FILE --name {VOC}`"):
+        BACKBONES.build("vgg16", image_size=32, pretrained=f"zoo:{VOC}")
+
+
+def test_import_multistream_loads_by_name(sources) -> None:
+    manifest, path = import_nearcollision(sources["ms"], mean=MEAN)
+    assert manifest.name == MS and path == cached_file(manifest) and path.is_file()
+    record = json.loads((path.parent / IMPORTED).read_text())
+    assert record["sha256"] == sha256_file(path) and record["size"] == path.stat().st_size
+    assert record["source"] == str(sources["ms"]) and record["mean"] == MEAN
+    net = ttczoo.zoo.load(MS)
+    assert not net.training and net.zoo_manifest.name == MS and net.num_frames == 6
+    assert float(net.target_mean) == pytest.approx(MEAN)
+    reference = convert_nearcollision(multistream_state(), mean=MEAN)
+    own = reference.state_dict()
+    assert net.state_dict().keys() == own.keys()
+    assert all(torch.equal(v, own[k]) for k, v in net.state_dict().items())
+    assert {row[0]: row[2] for row in ttczoo.zoo.verify()}[MS] == "ok"
+    # Another mean goes into the weights (the record keeps it).
+    import_nearcollision(sources["ms"], mean=3.1)
+    assert float(ttczoo.zoo.load(MS).target_mean) == pytest.approx(3.1)
+    assert json.loads((path.parent / IMPORTED).read_text())["mean"] == 3.1
+
+
+@pytest.mark.slow
+def test_imported_multistream_predicts_like_the_converted_net(sources) -> None:
+    import_nearcollision(sources["ms"], mean=MEAN)
+    net = ttczoo.zoo.load(MS)
+    reference = convert_nearcollision(multistream_state(), mean=MEAN).eval()
+    x = torch.randn(1, 6, 3, 224, 224, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        got, expected = net.seconds(net(x)), reference.seconds(reference(x))
+    torch.testing.assert_close(got, expected, rtol=0, atol=0)
+
+
+def test_import_voc_vgg_is_a_backbone_initialisation(sources) -> None:
+    manifest, path = import_nearcollision(sources["voc"])
+    assert manifest.name == VOC and path == cached_file(manifest)
+    features = {k: v for k, v in torchvision_vgg16_state(20).items() if k.startswith("features.")}
+    backbone = BACKBONES.build("vgg16", image_size=32, pretrained=f"zoo:{VOC}")
+    assert backbone.state_dict().keys() == features.keys()
+    assert all(torch.equal(v, features[k]) for k, v in backbone.state_dict().items())
+    loaded = ttczoo.zoo.load(VOC)
+    assert not loaded.training
+    assert torch.equal(loaded.features[28].weight, features["features.28.weight"])
+    net = create_model(
+        "vgg16", num_frames=2, backbone_args={"image_size": 64, "pretrained": f"zoo:{VOC}"}
+    )
+    assert torch.equal(net.backbone.features[0].weight, features["features.0.weight"])
+
+
+def test_tampered_import_is_rejected_and_deleted(sources) -> None:
+    _, path = import_nearcollision(sources["voc"])
+    flip_byte(path)
+    with pytest.raises(ZooError, match=r"is not the published file .*it was deleted"):
+        BACKBONES.build("vgg16", image_size=32, pretrained=f"zoo:{VOC}")
+    assert not path.exists()
+    with pytest.raises(ZooError, match="zoo import nearcollision"):
+        ttczoo.zoo.load(VOC)
+
+
+def test_tampered_multistream_import_is_rejected_and_deleted(sources) -> None:
+    _, path = import_nearcollision(sources["ms"], mean=MEAN)
+    flip_byte(path)
+    with pytest.raises(ZooError, match=r"is not the published file .*it was deleted"):
+        ttczoo.zoo.load(MS)
+    assert not path.exists()
+    with pytest.raises(ZooError, match="zoo import nearcollision"):
+        ttczoo.zoo.load(MS)
+
+
+@pytest.fixture
+def imported_ms(sources) -> Path:
+    """The multi-stream net imported into this test's cache."""
+    return import_nearcollision(sources["ms"], mean=MEAN)[1]
+
+
+def test_verify_tampered_and_unrecorded_imports(sources, imported_ms) -> None:
+    flip_byte(imported_ms)
+    status = {row[0]: row[2] for row in ttczoo.zoo.verify()}[MS]
+    assert status.startswith("deleted: ") and "expected sha256" in status
+    assert not imported_ms.exists()
+    _, path = import_nearcollision(sources["ms"], mean=MEAN)
+    (path.parent / IMPORTED).unlink()
+    status = {row[0]: row[2] for row in ttczoo.zoo.verify()}[MS]
+    assert status.startswith("deleted: ") and "no import record" in status
+    assert not path.exists()
+
+
+def test_unreadable_import_record(imported_ms) -> None:
+    (imported_ms.parent / IMPORTED).write_text("{not json")
+    with pytest.raises(ZooError, match=r"import record .* is unreadable"):
+        ttczoo.zoo.load(MS)
+
+
+def test_neither_layout_is_refused_naming_keys(sources, tmp_path) -> None:
+    with pytest.raises(ZooError, match=r"neither of the paper's layouts.*features.0.weight"):
+        import_nearcollision(sources["imagenet"])  # a 1000-class ImageNet VGG-16
+    other = tmp_path / "other.pth"
+    torch.save({"encoder.weight": torch.zeros(2, 2), "decoder.bias": torch.zeros(2)}, other)
+    with pytest.raises(ZooError, match=r"first keys: encoder.weight, decoder.bias$"):
+        import_nearcollision(other)
+    assert not cached_file(ttczoo.zoo.info(MS)).parent.exists()
+    assert not cached_file(ttczoo.zoo.info(VOC)).parent.exists()
+
+
+def test_files_that_are_no_state_dict(tmp_path) -> None:
+    with pytest.raises(ZooError, match="file to import not found"):
+        import_nearcollision(tmp_path / "nope.pth")
+    garbage = tmp_path / "garbage.pth"
+    garbage.write_bytes(b"this is not a torch file")
+    with pytest.raises(ZooError, match=rf"^{garbage}: cannot be read as .*as downloaded$"):
+        import_nearcollision(garbage)
+    scalars = tmp_path / "scalars.pth"
+    torch.save({"epoch": 3, "lr": 0.1}, scalars)
+    with pytest.raises(
+        ZooError, match=rf"{scalars}: expected a state dict of tensors, but 'epoch'"
+    ):
+        import_nearcollision(scalars)
+
+
+def test_layout_must_fit_the_named_entry(sources) -> None:
+    with pytest.raises(ZooError, match=rf"is the VOC VGG-16, not the multi-stream net of {MS}"):
+        import_nearcollision(sources["voc"], name=MS)
+    with pytest.raises(ZooError, match=f"is not the VOC VGG-16 that {VOC} holds"):
+        import_nearcollision(sources["ms"], name=VOC)
+    with pytest.raises(ZooError, match="is not imported with the nearcollision converter"):
+        import_nearcollision(sources["voc"], name="dronet")
+    assert not cached_file(ttczoo.zoo.info(MS)).exists()
+
+
+def test_broken_multistream_file_is_a_zoo_error(tmp_path) -> None:
+    state = multistream_state()
+    del state["conv_layer.bias"]
+    broken = tmp_path / "broken.pth"
+    torch.save(state, broken)
+    with pytest.raises(
+        ZooError, match=r"does not fit the multi-stream VGG-16 layout: missing in the file: "
+        r"fuser.conv.bias \|"
+    ):  # fmt: skip
+        import_nearcollision(broken, mean=MEAN)
+    assert not cached_file(ttczoo.zoo.info(MS)).exists()

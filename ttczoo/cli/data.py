@@ -1,0 +1,109 @@
+"""``python -m ttczoo data --config X.yaml``: what a data configuration yields.
+
+Reads the ``data:`` section of the configs (and the ``model.num_frames`` / ``model.horizon_s``
+the data follows, as in ``fit``), prepares the source (generating the synthetic world if needed)
+and prints, per split, the recordings, the windows with a target, and the target histogram.
+Dotted overrides (``--data.eval_window_step 2``, ``--model.num_frames 4``) apply on top.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+from jsonargparse import ActionConfigFile, ArgumentParser
+from omegaconf import OmegaConf
+
+import ttczoo.world  # noqa: F401 - its sources (SyntheticWorld, Benchmark) by short class_path
+from ttczoo.cli import DEFAULT_SOURCE, MODEL_TO_DATA
+from ttczoo.data.datamodule import ClipDataModule
+
+__all__ = ["describe", "main"]
+
+
+def describe(data: ClipDataModule) -> str:
+    """A text summary of splits, windows and the target histogram."""
+    names = data.split_names()
+    lines = [f"{'split':<6} {'recordings':>10} {'windows':>8} {'samples':>8} {'mean ttc_s':>10}"]
+    histograms = {}
+    edges = np.arange(0, np.ceil(data.horizon_s) + 1)
+    for split in ("train", "val", "test"):
+        if not names[split]:
+            lines.append(f"{split:<6} {0:>10} {'-':>8} {'-':>8} {'-':>10}")
+            continue
+        windows = data.windows(split)
+        samples = len(data.dataset(split)) if len(windows) else 0
+        mean = f"{np.mean(windows.ttc_s):.3f}" if len(windows) else "-"
+        lines.append(
+            f"{split:<6} {len(names[split]):>10} {len(windows):>8} {samples:>8} {mean:>10}"
+        )
+        histograms[split] = windows.histogram(edges)
+    lines.append("")
+    lines.append("targets per horizon bucket (windows, left camera):")
+    lines.append(f"{'bucket (s)':>10} " + " ".join(f"{s:>7}" for s in histograms))
+    buckets = next(iter(histograms.values()), [])
+    for k, (lo, hi, _) in enumerate(buckets):
+        counts = " ".join(f"{histograms[s][k][2]:>7}" for s in histograms)
+        lines.append(f"{f'{lo:g}-{hi:g}':>10} {counts}")
+    lines.append("")
+    lines.append(
+        f"{data.source.describe()}; target mean {data.target_mean:.3f} s, "
+        f"std {data.target_std:.3f} s (train)"
+    )
+    return "\n".join(lines)
+
+
+def _load(config: str):
+    """One ``--config``: a YAML file, or ``zoo:NAME`` (a zoo entry as a config, as for fit)."""
+    if config.startswith("zoo:"):
+        import ttczoo.zoo
+
+        try:
+            return OmegaConf.create(ttczoo.zoo.entry_config_yaml(config.removeprefix("zoo:")))
+        except ttczoo.zoo.ZooError as e:
+            raise SystemExit(f"error: {e}") from None
+    try:
+        return OmegaConf.load(config)
+    except FileNotFoundError:
+        raise SystemExit(f"error: config file {config} does not exist") from None
+    except Exception as e:  # noqa: BLE001 - a YAML syntax error, named with its file
+        raise SystemExit(f"error: config file {config}: {e}") from None
+
+
+def _parser() -> ArgumentParser:
+    parser = ArgumentParser(parser_mode="omegaconf", prog="python -m ttczoo data")
+    parser.add_argument("--data_config", action=ActionConfigFile, help=argparse.SUPPRESS)
+    parser.add_class_arguments(ClipDataModule, "data")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    cli = argparse.ArgumentParser(
+        prog="python -m ttczoo data", description=__doc__.split("\n\n")[1], add_help=False
+    )
+    cli.add_argument("-h", "--help", action="store_true")
+    cli.add_argument("--config", action="append", default=[], help="YAML config(s), as for fit")
+    for key in MODEL_TO_DATA:
+        cli.add_argument(f"--model.{key}", dest=key, default=None, help=f"as fit's --model.{key}")
+    args, overrides = cli.parse_known_args(argv)
+    if args.help:
+        cli.print_help()
+        print("\nand the data options, as for fit:")
+        _parser().print_help()
+        return
+    merged = OmegaConf.merge(*(_load(c) for c in args.config)) if args.config else {}
+    sections = OmegaConf.to_container(merged, resolve=False) if merged else {}
+    data_cfg = dict(sections.get("data") or {})
+    data_cfg.setdefault("source", DEFAULT_SOURCE)
+    model_cfg = sections.get("model") or {}
+    for key in MODEL_TO_DATA:  # the data follows the model, as the training CLI links it
+        value = getattr(args, key) if getattr(args, key) is not None else model_cfg.get(key)
+        if value is not None:
+            data_cfg[key] = value
+    parser = _parser()
+    # The data section goes in as a config, so dotted overrides apply on top, as in fit.
+    section = OmegaConf.to_yaml(OmegaConf.create({"data": data_cfg}))
+    namespace = parser.parse_args(["--data_config", section, *overrides])
+    data = parser.instantiate(namespace).data
+    data.prepare_data()
+    print(describe(data))

@@ -1,0 +1,425 @@
+"""Publishing into the zoo: a run's checkpoint -> safetensors + manifest, metrics computed.
+
+zoo add run.ckpt --name NAME ──► zoo/NAME.safetensors + zoo/NAME.yaml
+    the weights are written first; the metrics are those of a test run *from the written
+    file* on the checkpoint's data (its source's test split, or a named benchmark's), so they
+    are reproducible by ``python -m ttczoo test --config zoo:NAME --data.source ...`` and never
+    typed.
+
+zoo import nearcollision FILE --mean 2.98 ──► $TTCZOO_HOME/zoo/<entry>/<entry>.safetensors
+    the authors' multi-stream VGG-16 checkpoint, or their VOC-fine-tuned VGG-16 (told apart
+    by their keys), converted into the cache; the entry then loads by name.
+
+This sits beside the command line, above everything it composes: it runs a test (the module, a
+trainer, the data) and writes into the zoo. The zoo itself imports the models only.
+"""
+
+from __future__ import annotations
+
+import inspect
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+
+import ttczoo
+from ttczoo.task import FPS
+from ttczoo.zoo.core import (
+    ARCHITECTURE_KEYS,
+    build_model,
+    cached_file,
+    info,
+    load_into,
+    record_import,
+    zoo_dirs,
+)
+from ttczoo.zoo.errors import ZooError
+from ttczoo.zoo.manifest import Manifest, read_manifest, validate, write_manifest
+from ttczoo.zoo.store import sha256_file
+
+__all__ = [
+    "add_checkpoint",
+    "evaluate_entry",
+    "import_nearcollision",
+    "save_safetensors",
+    "source_from_config",
+    "ttcnet_manifest",
+]
+
+
+def save_safetensors(
+    state: dict[str, Tensor], path: Path, metadata: dict[str, str] | None = None
+) -> tuple[str, int]:
+    """Write ``state`` as safetensors (atomically); return its sha256 and size.
+
+    Keep ``metadata`` to one key: safetensors writes several in no fixed order, and the same
+    weights would then hash differently from one write to the next.
+    """
+    from safetensors.torch import save_file
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, str(tmp), metadata)
+    tmp.chmod(0o644)
+    tmp.replace(path)
+    return sha256_file(path), path.stat().st_size
+
+
+def _git_commit() -> str | None:
+    root = Path(__file__).resolve().parents[1]
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if sha.returncode != 0:
+        return None
+    return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def _input_fields(spec, fps: float | None = FPS, frame_stride: int = 1) -> dict[str, Any]:
+    """A manifest's ``input`` section for a backbone's ``InputSpec``."""
+    return {
+        "image_size": list(spec.image_size),
+        "fps": None if fps is None else float(fps),
+        "frame_stride": int(frame_stride),
+        "channels": spec.channels,
+        "channel_order": "rgb" if spec.channels == 3 else "gray",
+        "mean": [round(m, 6) for m in spec.mean],
+        "std": [round(s, 6) for s in spec.std],
+    }
+
+
+def _architecture(hp: dict[str, Any], net) -> dict[str, Any]:
+    """The entry's model config: the run's architecture, with the input size it was built at."""
+    from ttczoo.models import BACKBONES
+
+    arch = {k: hp.get(k) for k in ARCHITECTURE_KEYS}
+    for key in ("backbone_args", "fuser_args", "head_args"):
+        arch[key] = dict(arch[key] or {})
+    if "image_size" in BACKBONES.accepted_kwargs(arch["backbone"]):
+        arch["backbone_args"]["image_size"] = int(net.input_spec.image_size[0])
+    arch["num_frames"] = int(net.num_frames)
+    arch["horizon_s"] = float(arch["horizon_s"])
+    return arch
+
+
+def ttcnet_manifest(
+    net,
+    *,
+    name: str,
+    description: str,
+    architecture: dict[str, Any],
+    fps: float,
+    frame_stride: int,
+    file_name: str,
+    sha256: str,
+    size: int,
+    licence: str,
+    citation: str,
+    trained_on: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The fields of a ``ttcnet`` manifest for a built ``TTCNet`` and its model config."""
+    return {
+        "name": name,
+        "description": description,
+        "kind": "ttcnet",
+        "model": {
+            **{k: architecture[k] for k in ARCHITECTURE_KEYS},
+            "target_mean": round(float(net.target_mean), 6),
+            "parameters": sum(p.numel() for p in net.parameters()),
+        },
+        "input": _input_fields(net.input_spec, fps, frame_stride),
+        "file": {"path": file_name, "sha256": sha256, "size": size, "format": "safetensors"},
+        "trained_on": trained_on or {},
+        "licence": licence,
+        "citation": citation,
+    }
+
+
+def _round(x: float) -> float | None:
+    return None if x != x else round(float(x), 4)
+
+
+def _metrics(results: dict[str, Any], data_label: str, edges) -> dict[str, Any]:
+    from ttczoo.metrics import bucket_label
+
+    model, base = results["model"], results["constant_baseline"]
+    out: dict[str, Any] = {
+        "benchmark": data_label,
+        "split": "test",
+        "samples": int(model["count"]),
+        "mae_s": _round(model["mae"]),
+        "std_s": _round(model["std"]),
+        "baseline_mae_s": _round(base["mae"]),
+        "buckets": {},
+    }
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        label = bucket_label(lo, hi)
+        out["buckets"][label] = {
+            "mae_s": _round(model[f"mae_{label}"]),
+            "samples": int(model[f"count_{label}"]),
+        }
+    if "coverage" in results:
+        out["nll"] = _round(results["nll"])
+        out["coverage90"] = _round(results["coverage"])
+    return out
+
+
+def evaluate_entry(
+    manifest: Manifest | dict[str, Any],
+    weights: Path,
+    datamodule,
+    *,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Test the net written at ``weights`` (as the manifest rebuilds it) on ``datamodule``.
+
+    Returns:
+        ``TTCModule.test_results``: ``model``, ``constant_baseline`` and, for heads with a
+        variance, ``nll`` and ``coverage``.
+    """
+    import lightning as L
+
+    from ttczoo.module import TTCModule
+    from ttczoo.zoo.core import load_state
+
+    manifest = manifest if isinstance(manifest, Manifest) else Manifest(manifest)
+    m = manifest.model
+    module = TTCModule(**{k: m[k] for k in ARCHITECTURE_KEYS}, target_mean=float(m["target_mean"]))
+    load_into(module.net, load_state(Path(weights), manifest.name), manifest, Path(weights))
+    trainer = L.Trainer(
+        accelerator="auto",
+        devices=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=progress,
+        enable_model_summary=False,
+    )
+    trainer.test(module, datamodule=datamodule, verbose=False)
+    results = getattr(module, "test_results", None)
+    if results is None:
+        raise ZooError(f"zoo entry {manifest.name!r}: the test split has no windows with a target")
+    return results
+
+
+def source_from_config(config: dict[str, Any]):
+    """A data source from its ``{class_path, init_args}`` (as checkpoints record it)."""
+    from jsonargparse import ArgumentParser
+
+    from ttczoo.data.sources import ClipSource
+
+    parser = ArgumentParser(exit_on_error=False)
+    parser.add_argument("--source", type=ClipSource)
+    return parser.instantiate(parser.parse_object({"source": config})).source
+
+
+def _data_label(source) -> str:
+    definition = getattr(source, "definition", None)  # a Benchmark names itself
+    if definition is not None:
+        return definition.label
+    config = source.config()
+    args = ", ".join(f"{k}={v}" for k, v in config["init_args"].items())
+    return f"{config['class_path'].rsplit('.', 1)[-1]}({args})"
+
+
+def add_checkpoint(
+    checkpoint: Path | str,
+    *,
+    name: str,
+    description: str,
+    licence: str,
+    citation: str,
+    zoo_dir: Path | str | None = None,
+    config: str | None = None,
+    benchmark: str | None = None,
+    batch_size: int = 64,
+    num_workers: int = 0,
+    progress: bool = True,
+    overwrite: bool = False,
+) -> Manifest:
+    """Turn a Lightning checkpoint of a TTCModule run into a zoo entry.
+
+    Args:
+        checkpoint: The run's ``.ckpt`` (read with ``weights_only=True``).
+        name: Entry name, ``architecture.tag`` (e.g. ``resnet8_concat6.synth``).
+        description, licence, citation: Manifest fields.
+        zoo_dir: Where the manifest and the safetensors file go (default the first zoo folder).
+        config: The training config to cite (default the run's saved ``config.yaml`` if found).
+        benchmark: Test on this benchmark instead of the checkpoint's data source.
+        batch_size, num_workers: For the test run.
+        overwrite: Replace an existing entry of that name.
+
+    Returns:
+        The written manifest, metrics filled from the test run.
+    """
+    from ttczoo.data.datamodule import ClipDataModule
+    from ttczoo.metrics import whole_second_edges
+    from ttczoo.models import create_model
+    from ttczoo.world import Benchmark
+
+    checkpoint = Path(checkpoint)
+    if "." not in name or name.startswith(".") or "/" in name:
+        raise ZooError(f"zoo entry name {name!r} must look like architecture.tag")
+    if not checkpoint.is_file():
+        raise ZooError(f"checkpoint not found: {checkpoint}")
+    ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    hp = ckpt.get("hyper_parameters")
+    if not isinstance(hp, dict) or "backbone" not in hp:
+        raise ZooError(f"{checkpoint}: not a TTCModule checkpoint (no model hyper_parameters)")
+    dm_hp = dict(ckpt.get("datamodule_hyper_parameters") or {})
+    trained = source_from_config(dm_hp["source"]) if isinstance(dm_hp.get("source"), dict) else None
+    source = Benchmark(benchmark) if benchmark is not None else trained
+    if source is None:
+        raise ZooError(
+            f"{checkpoint}: holds no data source in its hyperparameters; pass benchmark="
+        )
+    folder = Path(zoo_dir) if zoo_dir is not None else zoo_dirs()[0]
+    manifest_path = folder / f"{name}.yaml"
+    if manifest_path.exists() and not overwrite:
+        raise ZooError(
+            f"{manifest_path} exists; pass overwrite=True (--overwrite true) to replace it"
+        )
+    net = create_model(
+        hp["backbone"],
+        hp["fuser"],
+        hp["head"],
+        num_frames=int(hp["num_frames"]),
+        backbone_args=hp.get("backbone_args"),
+        fuser_args=hp.get("fuser_args"),
+        head_args=hp.get("head_args"),
+        horizon_s=float(hp["horizon_s"]),
+    )
+    try:
+        net.load_weights(ckpt["state_dict"])
+    except ValueError as e:
+        raise ZooError(
+            f"{checkpoint}: its net.* weights do not fit the architecture its hyperparameters "
+            f"describe ({hp['backbone']} + {hp['fuser']} + {hp['head']}): {e}"
+        ) from None
+    weights = folder / f"{name}.safetensors"
+    sha, size = save_safetensors(net.state_dict(), weights, {"ttczoo_entry": name})
+    if config is None:
+        saved = checkpoint.parent.parent / "config.yaml"
+        config = str(saved) if saved.is_file() else None
+    trained_on = {
+        "data": _data_label(trained) if trained is not None else "unknown",
+        "config": config,
+        "checkpoint": checkpoint.name,
+        "epochs": int(ckpt.get("epoch", -1)) + 1,
+        "ttczoo_version": ttczoo.__version__,
+        "commit": _git_commit(),
+    }
+    data = ttcnet_manifest(
+        net,
+        name=name,
+        description=description,
+        architecture=_architecture(hp, net),
+        fps=float(dm_hp.get("fps", FPS)),
+        frame_stride=int(dm_hp.get("frame_stride", 1)),
+        file_name=weights.name,
+        sha256=sha,
+        size=size,
+        licence=licence,
+        citation=citation,
+        trained_on=trained_on,
+    )
+    validate(data, manifest_path)
+    accepted = inspect.signature(ClipDataModule.__init__).parameters
+    dm_args = {k: v for k, v in dm_hp.items() if k in accepted and k != "source"}
+    dm_args.update(batch_size=batch_size, num_workers=num_workers)
+    datamodule = ClipDataModule(source, **dm_args)
+    edges = hp.get("bucket_edges") or whole_second_edges(float(hp["horizon_s"]))
+    edges = [float(e) for e in edges]
+    results = evaluate_entry(data, weights, datamodule, progress=progress)
+    data["metrics"] = _metrics(results, _data_label(source), edges)
+    write_manifest(data, manifest_path)
+    return read_manifest(manifest_path)
+
+
+def _is_voc_vgg(state: dict[str, Tensor]) -> bool:
+    cls = state.get("classifier.6.weight")
+    return "features.0.weight" in state and cls is not None and cls.shape[0] == 20
+
+
+def import_nearcollision(
+    file: Path | str, *, mean: float | None = None, name: str | None = None
+) -> tuple[Manifest, Path]:
+    """Convert a downloaded copy of the paper's weights into the zoo cache.
+
+    The multi-stream VGG-16 (``rgb_net.*``, ``conv_layer.*``, ``final_layer.*``; needs the
+    training ``mean``, 2.98 s in the authors' code) or the VOC-fine-tuned VGG-16 (a torchvision
+    VGG-16 state dict with a 20-way classifier) is recognised by its keys; ``name`` defaults to
+    the zoo entry of that layout.
+
+    Returns:
+        The entry's manifest and the converted file in the cache.
+    """
+    from ttczoo.convert.nearcollision import convert_nearcollision
+    from ttczoo.models.weights import read_weights
+
+    file = Path(file)
+    if not file.is_file():
+        raise ZooError(f"file to import not found: {file}")
+    try:
+        state = read_weights(file, what="the paper's")
+    except ValueError as e:
+        raise ZooError(f"{e}; import the authors' .pth file as downloaded") from e
+    multi_stream = any(k.startswith("rgb_net.") for k in state)
+    if _is_voc_vgg(state):
+        kind_name = "vgg16_voc.nearcollision"
+    elif multi_stream:
+        kind_name = "msvgg16_concat6.nearcollision"
+    else:
+        sample = ", ".join(list(state)[:5])
+        raise ZooError(
+            f"{file}: neither of the paper's layouts (multi-stream VGG-16: rgb_net.*, "
+            f"conv_layer.*, final_layer.*; VOC VGG-16: features.*, classifier.6 with 20 "
+            f"classes); first keys: {sample}"
+        )
+    manifest = info(name or kind_name)
+    if manifest.file.get("import", {}).get("converter") != "nearcollision":
+        raise ZooError(
+            f"zoo entry {manifest.name!r} is not imported with the nearcollision converter"
+        )
+    if manifest.kind == "ttcnet":
+        if mean is None:
+            mean = manifest.file["import"].get("mean")
+        if mean is None:
+            raise ZooError(f"{manifest.name}: give the training mean (--mean)")
+        if not multi_stream:
+            raise ZooError(f"{file} is the VOC VGG-16, not the multi-stream net of {manifest.name}")
+        try:
+            module = convert_nearcollision(state, mean=float(mean), source=str(file))
+        except KeyError as e:  # KeyError's str() is the repr of its message
+            raise ZooError(e.args[0] if e.args else str(e)) from e
+        except ValueError as e:
+            raise ZooError(str(e)) from e
+        # The converter sized the net from the file: check it is the manifest's architecture
+        # (built on the meta device: shapes only, no 24M-parameter allocation).
+        with torch.device("meta"):
+            expected = build_model(manifest)
+        load_into(expected, module.state_dict(), manifest, file)
+    else:
+        if not _is_voc_vgg(state):
+            raise ZooError(f"{file} is not the VOC VGG-16 that {manifest.name} holds")
+        module = build_model(manifest)
+        try:
+            module.load_pretrained(state)
+        except ValueError as e:
+            raise ZooError(f"zoo entry {manifest.name!r}: {e}") from e
+    target = cached_file(manifest)
+    save_safetensors(module.state_dict(), target, {"ttczoo_entry": manifest.name})
+    record_import(manifest, target, file, mean=mean)
+    return manifest, target
