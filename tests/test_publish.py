@@ -192,6 +192,55 @@ def test_add_refuses_to_replace_an_entry_unless_told(published, run, tmp_path) -
     assert old.keys() == new.keys() and all(torch.equal(v, new[k]) for k, v in old.items())
 
 
+def test_a_failed_test_run_leaves_the_entry_as_it_was(
+    published, run, tmp_path, monkeypatch
+) -> None:
+    import ttczoo.publish
+
+    copy = tmp_path / "zoo"
+    shutil.copytree(published.source.parent, copy)
+    before = {p.name: p.read_bytes() for p in copy.iterdir()}
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the test data is gone")
+
+    monkeypatch.setattr(ttczoo.publish, "evaluate_entry", broken)
+    with pytest.raises(RuntimeError, match="the test data is gone"):
+        add_checkpoint(
+            run.ckpt, name=NAME, description="x", licence="x", citation="x", zoo_dir=copy,
+            progress=False, overwrite=True,
+        )  # fmt: skip
+    assert {p.name: p.read_bytes() for p in copy.iterdir()} == before  # no staged file left
+    with pytest.raises(RuntimeError):
+        add_checkpoint(
+            run.ckpt, name="other.tiny", description="x", licence="x", citation="x",
+            zoo_dir=copy, progress=False,
+        )  # fmt: skip
+    assert sorted(p.name for p in copy.iterdir()) == sorted(before)  # no orphan weights
+
+
+def test_entries_and_checkpoints_do_not_need_the_files_their_run_started_from(tmp_path) -> None:
+    """A backbone's pretrained file (and init_weights) are not copied into what is published."""
+    from ttczoo.module import TTCModule, without_weight_files
+
+    hparams = {
+        "backbone": "resnet8",
+        "backbone_args": {"in_channels": 3, "pretrained": str(tmp_path / "gone.pt")},
+        "init_weights": "zoo:resnet8_concat6.synth",
+    }
+    assert without_weight_files(hparams) == {
+        "backbone": "resnet8",
+        "backbone_args": {"in_channels": 3},
+        "init_weights": None,
+    }
+    module = TTCModule(backbone_args={"in_channels": 3, "image_size": 16}, num_frames=1)
+    checkpoint = {"hyper_parameters": {**dict(module.hparams), **hparams}}
+    module.on_save_checkpoint(checkpoint)
+    saved = checkpoint["hyper_parameters"]
+    assert "pretrained" not in saved["backbone_args"] and saved["init_weights"] is None
+    assert saved["target_mean"] == module.target_mean
+
+
 def test_test_on_the_entry_reproduces_the_manifest_mae(published, run, entry_zoo) -> None:
     """``python -m ttczoo test --config zoo:NAME --data.source Recordings --data.source.path``."""
     cli = run_training(
@@ -616,7 +665,7 @@ def test_broken_multistream_file_is_a_zoo_error(tmp_path) -> None:
     torch.save(state, broken)
     with pytest.raises(
         ZooError, match=r"does not fit the multi-stream VGG-16 layout: missing in the file: "
-        r"fuser.conv.bias \|"
+        r"fuser.conv.bias$"
     ):  # fmt: skip
         import_nearcollision(broken, mean=MEAN)
     assert not cached_file(ttczoo.zoo.info(MS)).exists()

@@ -24,7 +24,15 @@ from ttczoo.metrics import HorizonMAE, format_bucket_table, whole_second_edges
 from ttczoo.models import TTCNet, create_model
 from ttczoo.task import HORIZON_S
 
-__all__ = ["TTCModule"]
+__all__ = ["TTCModule", "without_weight_files"]
+
+
+def without_weight_files(config: dict[str, Any]) -> dict[str, Any]:
+    """``config``'s architecture with the weights files it started from removed (``init_weights``
+    and a backbone's ``pretrained``): for a net whose weights travel with it."""
+    args = dict(config.get("backbone_args") or {})
+    args.pop("pretrained", None)
+    return {**config, "init_weights": None, "backbone_args": args}
 
 
 class TTCModule(L.LightningModule):
@@ -112,11 +120,11 @@ class TTCModule(L.LightningModule):
             self._target_mean_set = True
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        # The weights are in the checkpoint: rebuilding it needs neither the file they started
-        # from nor the data's mean.
+        # The weights are in the checkpoint: rebuilding it needs neither the files they started
+        # from (the net's, the backbone's) nor the data's mean.
         hparams = checkpoint.get("hyper_parameters")
         if isinstance(hparams, dict):
-            hparams["init_weights"] = None
+            hparams.update(without_weight_files(hparams))
             hparams["target_mean"] = self.target_mean
 
     @property

@@ -267,6 +267,7 @@ def add_checkpoint(
     from ttczoo.data.datamodule import ClipDataModule
     from ttczoo.metrics import whole_second_edges
     from ttczoo.models import create_model
+    from ttczoo.module import without_weight_files
     from ttczoo.world import Benchmark
 
     checkpoint = Path(checkpoint)
@@ -278,6 +279,7 @@ def add_checkpoint(
     hp = ckpt.get("hyper_parameters")
     if not isinstance(hp, dict) or "backbone" not in hp:
         raise ZooError(f"{checkpoint}: not a TTCModule checkpoint (no model hyper_parameters)")
+    hp = without_weight_files(hp)  # the entry's weights are its own file
     dm_hp = dict(ckpt.get("datamodule_hyper_parameters") or {})
     trained = source_from_config(dm_hp["source"]) if isinstance(dm_hp.get("source"), dict) else None
     source = Benchmark(benchmark) if benchmark is not None else trained
@@ -309,7 +311,10 @@ def add_checkpoint(
             f"describe ({hp['backbone']} + {hp['fuser']} + {hp['head']}): {e}"
         ) from None
     weights = folder / f"{name}.safetensors"
-    sha, size = save_safetensors(net.state_dict(), weights, {"ttczoo_entry": name})
+    # Written beside the entry under a temporary name, tested from there, and moved into place
+    # with the manifest: a failed test leaves the zoo (and an entry being replaced) as it was.
+    staged = folder / f".{name}.safetensors.staged"
+    sha, size = save_safetensors(net.state_dict(), staged, {"ttczoo_entry": name})
     if config is None:
         saved = checkpoint.parent.parent / "config.yaml"
         config = str(saved) if saved.is_file() else None
@@ -342,8 +347,13 @@ def add_checkpoint(
     datamodule = ClipDataModule(source, **dm_args)
     edges = hp.get("bucket_edges") or whole_second_edges(float(hp["horizon_s"]))
     edges = [float(e) for e in edges]
-    results = evaluate_entry(data, weights, datamodule, progress=progress)
-    data["metrics"] = _metrics(results, _data_label(source), edges)
+    try:
+        results = evaluate_entry(data, staged, datamodule, progress=progress)
+        data["metrics"] = _metrics(results, _data_label(source), edges)
+        validate(data, manifest_path)
+        staged.replace(weights)
+    finally:
+        staged.unlink(missing_ok=True)
     write_manifest(data, manifest_path)
     return read_manifest(manifest_path)
 

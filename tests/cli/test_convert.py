@@ -78,10 +78,10 @@ def test_convert_nearcollision_writes_ttcnet_safetensors(
     assert f"{FRAMES} frames, 224 px, target_mean {MEAN:g} s" in printed
     assert f"--model.num_frames {FRAMES} --model.init_weights {out}" in printed
     with safe_open(str(out), framework="pt") as f:
-        assert f.metadata() == {"source": "paper.pth", "model": "TTCNet"}
+        assert f.metadata() == {"source": "paper.pth"}  # one key: the same file hashes alike
 
     net = paper_net()
-    assert net.load_weights(out) == ([], [], [])
+    assert net.load_weights(out) == ([], [])
     assert_states_equal(net.state_dict(), converted.state_dict())
     assert net.target_mean.item() == pytest.approx(MEAN)
 
@@ -188,7 +188,7 @@ def test_convert_dronet(dronet_state, tmp_path, suffix, capsys) -> None:
 
         state = load_file(out)
         with safe_open(str(out), framework="pt") as f:
-            assert f.metadata() == {"source": "model_weights.h5", "model": "DroNet"}
+            assert f.metadata() == {"source": "model_weights.h5"}
     assert_states_equal(state, dronet_state)
     DroNet().load_state_dict(state)  # strict
     backbone = {

@@ -204,3 +204,21 @@ def test_summary_of_unlabelled_videos(tmp_path):
     text = describe(ClipDataModule(Videos(str(tmp_path), store_size=16), num_frames=3))
     assert "2 recordings, 24 frames" in text and "(2 unlabelled: predict only)" in text
     assert "target mean 0.000 s" in text
+
+
+def test_some_unlabelled_videos_are_summarised_not_a_traceback(tmp_path, capsys):
+    """A video without a label CSV among labelled ones serves predict only; the summary says so."""
+    from tests.data.helpers import write_labels
+
+    folder = tmp_path / "videos"
+    folder.mkdir()
+    for r in range(3):
+        write_video(folder / f"walk{r}.avi", 60, fps=10.0)
+        labels = np.zeros(60, dtype=np.uint8)
+        labels[30 + r : 36 + r] = 1
+        write_labels(folder / f"walk{r}.csv", labels)
+    write_video(folder / "street.avi", 30, fps=10.0)  # no CSV
+    main(["--data.source", "Videos", "--data.source.path", str(folder), "--model.num_frames", "2"])
+    out = capsys.readouterr().out
+    assert "(1 unlabelled: predict only)" in out
+    assert re.search(r"^train\s+\d+\s+\d+\s+-", out, re.M)  # windows counted, no samples

@@ -372,3 +372,19 @@ def test_an_unknown_zoo_config_is_an_error_naming_the_entries(in_tmp):
         main(["fit", "--config", "zoo:no_such_entry"])
     message = str(exit_info.value.code)
     assert message.startswith("error: unknown zoo entry 'no_such_entry'") and ZOO_ENTRY in message
+
+
+def test_a_bad_data_source_option_is_a_usage_error(in_tmp, capsys):
+    """An unknown benchmark or a fraction out of range is refused before any work."""
+    for args, says in (
+        (
+            ["--data.source", "Benchmark", "--data.source.name", "ttc-sinth"],
+            "did you mean ttc-synth",
+        ),
+        (["--data.source.val_fraction", "2"], "val_fraction and test_fraction must be in"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["fit", *TINY_MODEL, *args])
+        assert exit_info.value.code == 2
+        assert says in capsys.readouterr().err
+    assert not (in_tmp / "runs").exists()

@@ -128,7 +128,10 @@ def test_key_coverage_errors_list_keys(original) -> None:
 def test_shape_errors(original) -> None:
     state = dict(original, **{"conv_layer.weight": torch.zeros(16, 512, 1, 1)})
     # The key is named as the net's (the layout renames conv_layer to fuser.conv).
-    message = r"shape mismatch: 'fuser\.conv\.weight': file \(16, 512, 1, 1\), .* \(16, 512, 3, 3\)"
+    message = (
+        r"shape mismatch: 'conv_layer\.weight' \(-> 'fuser\.conv\.weight'\): "
+        r"file \(16, 512, 1, 1\), .* \(16, 512, 3, 3\)"
+    )
     with pytest.raises(ValueError, match=message):
         convert_nearcollision(state, mean=MEAN)
     state = dict(original, **{"final_layer.1.weight": torch.zeros(2048, 4705)})

@@ -123,6 +123,16 @@ def test_predict_covers_the_chosen_split_with_or_without_targets(source):
     assert set(everything.windows.recording.tolist()) == set(range(6))
 
 
+def test_predict_takes_the_eval_window_step_whatever_its_split(source):
+    """Training windows are thinned by window_step; predicting on the train split is evaluation."""
+    data = ClipDataModule(
+        source, num_frames=4, window_step=4, eval_window_step=1, predict_split="train"
+    )
+    train_names = data.split_names()["train"]
+    assert len(data.dataset("predict")) == len(train_names) * (80 - 3)
+    assert len(data.dataset("train")) < len(data.dataset("predict"))
+
+
 def test_an_empty_split_says_so(tmp_path):
     for r in range(2):
         write_tiny_recording(tmp_path / f"rec_{r}", periodic_labels(60))
@@ -130,6 +140,12 @@ def test_an_empty_split_says_so(tmp_path):
     assert data.split_names()["train"] == []
     with pytest.raises(ValueError, match="train split of .* is empty; add data or change"):
         data.dataset("train")
+    # predict on an empty split says that, not that there is no near collision
+    empty = ClipDataModule(
+        Recordings(str(tmp_path), val_fraction=0.0, test_fraction=0.0), predict_split="test"
+    )
+    with pytest.raises(ValueError, match="test split of .* is empty"):
+        empty.dataset("predict")
 
 
 def test_no_window_with_a_target_says_so(tmp_path):

@@ -81,6 +81,13 @@ def test_split_fractions_are_checked(val, test):
         split_recordings(["a", "b"], val_fraction=val, test_fraction=test, seed=0)
 
 
+def test_a_recording_sources_fractions_are_checked_when_it_is_made(tiny_recordings):
+    with pytest.raises(ValueError, match="val_fraction and test_fraction must be in"):
+        Recordings(str(tiny_recordings), val_fraction=2.0)
+    with pytest.raises(ValueError, match="a sum below 1"):
+        Recordings(str(tiny_recordings), val_fraction=0.5, test_fraction=0.5)
+
+
 # ----------------------------------------------------------------------------- Recordings
 
 
@@ -398,3 +405,15 @@ def test_predict_on_unlabelled_videos_through_the_cli(unlabelled_videos, tmp_pat
     assert all(r["ttc_s"] == "" and 0 <= float(r["ttc_s_pred"]) <= 6 for r in rows)
     with pytest.raises(ValueError, match="cannot fit: 2 recording"):
         main(["fit", *args, "--trainer.max_steps", "1"])
+
+
+def test_h5_targets_beyond_the_horizon_are_no_targets(tmp_path):
+    """As for recordings: a window whose next positive is past the horizon has no target."""
+    labels = np.array([0.5, 2.0, 3.0, 3.5, 5.9, 6.0], dtype=np.float32)
+    path = write_h5(tmp_path / "w.h5", num_windows=len(labels), labels=labels)
+    source = H5Windows(files={"test": str(path)})
+    short = WindowRule(num_frames=2, frame_stride=1, horizon_s=3.0, fps=10.0)
+    windows = source.windows("test", short, with_targets_only=True)
+    np.testing.assert_array_equal(windows.ttc_s, [0.5, 2.0, 3.0])
+    everything = source.windows("test", short, with_targets_only=False)
+    assert len(everything) == 6 and np.isnan(everything.ttc_s[3:]).all()

@@ -216,7 +216,7 @@ def trained() -> TTCNet:
 
 def test_load_weights_from_a_state_dict(trained: TTCNet) -> None:
     net = tiny(seed=2)
-    assert net.load_weights(trained.state_dict()) == ([], [], [])
+    assert net.load_weights(trained.state_dict()) == ([], [])
     assert_states_equal(net.state_dict(), trained.state_dict())
     assert net.target_mean.item() == 2.5
 
@@ -259,10 +259,7 @@ def test_load_weights_must_fit_exactly(trained: TTCNet, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=message):
         other.load_weights(trained.state_dict())
     extra = {**trained.state_dict(), "fuser.extra.weight": torch.zeros(1)}
-    message = (
-        r"^state dict does not fit this TTCNet: missing in the file: none \| "
-        r"not in this TTCNet: fuser.extra.weight$"
-    )
+    message = r"^state dict does not fit this TTCNet: not in this TTCNet: fuser.extra.weight$"
     with pytest.raises(ValueError, match=message):
         tiny().load_weights(extra)
     state = {k: v for k, v in trained.state_dict().items() if k != "head.layers.4.bias"}

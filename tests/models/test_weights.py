@@ -104,14 +104,45 @@ def test_read_weights_formats(tmp_path: Path, name: str, content: dict) -> None:
 def test_read_weights_refuses_a_pickle_named_safetensors(tmp_path: Path) -> None:
     path = tmp_path / "w.safetensors"
     torch.save(STATE, path)  # a zip-format pickle
-    with pytest.raises(ValueError, match=r"w.safetensors is a pickled file \(torch.save\) named "):
+    message = r"w.safetensors is named .safetensors but is not a safetensors file .*not unpickled"
+    with pytest.raises(ValueError, match=message):
         read_weights(path)
     torch.save(STATE, path, _use_new_zipfile_serialization=False)  # the legacy pickle format
     with pytest.raises(ValueError, match="it is not unpickled"):
         read_weights(path)
     path.write_bytes(b"not a weights file at all")
-    with pytest.raises(ValueError, match="w.safetensors is not a valid safetensors file"):
+    with pytest.raises(ValueError, match="w.safetensors is named .safetensors but is not"):
         read_weights(path)
+
+
+def test_read_weights_goes_by_the_content_not_the_name(tmp_path: Path) -> None:
+    """A download's URL may have no suffix: safetensors and HDF5 are told by their first bytes."""
+    from safetensors.torch import save_file
+
+    from ttczoo.models.weights import weights_format
+
+    save_file(STATE, str(tmp_path / "content"))
+    write_keras_h5(tmp_path / "keras", {"dense_1": {"bias": np.zeros(2)}})
+    torch.save(STATE, tmp_path / "pickle")
+    formats = {name: weights_format(tmp_path / name) for name in ("content", "keras", "pickle")}
+    assert formats == {"content": "safetensors", "keras": "hdf5", "pickle": "torch"}
+    assert list(read_weights(tmp_path / "content")) == list(STATE)
+    assert list(read_weights(tmp_path / "keras")) == ["dense_1/bias"]
+
+
+def test_read_weights_of_training_checkpoints(tmp_path: Path) -> None:
+    """pytorch/examples keeps a tensor beside its state_dict; timm's train.py its argparse
+    namespace; a config may hold paths. All are read with weights_only, unwrapped."""
+    import argparse
+
+    checkpoint = {
+        "epoch": 3,
+        "best_acc1": torch.tensor(71.2),
+        "state_dict": {f"module.{k}": v for k, v in STATE.items()},
+        "args": argparse.Namespace(lr=0.1, data=Path("/data")),
+    }
+    loaded = read_weights(saved(tmp_path, "checkpoint.pth.tar", checkpoint))
+    assert list(loaded) == list(STATE)
 
 
 def test_read_weights_errors(tmp_path: Path) -> None:
@@ -127,7 +158,7 @@ def test_read_weights_errors(tmp_path: Path) -> None:
     (tmp_path / "junk.pt").write_bytes(b"hello")
     with pytest.raises(ValueError, match="junk.pt: cannot be read as Net weights"):
         read_weights(tmp_path / "junk.pt", what="Net")
-    (tmp_path / "junk.h5").write_bytes(b"hello")
+    (tmp_path / "junk.h5").write_bytes(b"\x89HDF\r\n\x1a\nbroken")  # an HDF5 header, then junk
     with pytest.raises(ValueError, match="junk.h5: not a readable HDF5 file"):
         read_weights(tmp_path / "junk.h5", what="Net")
 
@@ -182,16 +213,19 @@ def test_check_state_messages() -> None:
     state = {k: v for k, v in own.items() if k != "1.bias"}
     state["0.weight"] = torch.zeros(3, 3)
     state["2.weight"] = torch.zeros(1)
+    names = {"0.weight": "net.0.weight", "2.weight": "net.2.weight"}  # the file's names
     message = (
-        r"^f.pt does not fit Net: shape mismatch: 'net.0.weight': file \(3, 3\), Net \(3, 2\) \| "
-        r"missing in the file: net.1.bias \| not in Net: net.2.weight$"
+        r"^f.pt does not fit Net: shape mismatch: 'net.0.weight' \(-> '0.weight'\): file "
+        r"\(3, 3\), Net \(3, 2\) \| missing in the file: 1.bias \| not in Net: net.2.weight$"
     )
     with pytest.raises(ValueError, match=message):
-        check_state(own, state, source="f.pt", what="Net", prefix="net.")
-    # Not strict: the keys are returned; a wrong shape is still an error.
+        check_state(own, state, source="f.pt", what="Net", names=names)
+    # Not strict: missing keys are returned; a key of another net is still an error.
     del state["0.weight"]
-    missing, unexpected = check_state(own, state, source="f", what="Net", strict=False)
-    assert (missing, unexpected) == (["0.weight", "1.bias"], ["2.weight"])
+    with pytest.raises(ValueError, match=r"^f does not fit Net: not in Net: 2.weight$"):
+        check_state(own, state, source="f", what="Net", strict=False)
+    del state["2.weight"]
+    assert check_state(own, state, source="f", what="Net", strict=False) == ["0.weight", "1.bias"]
     with pytest.raises(ValueError, match=r"shape mismatch: '0.bias': file \(4,\), Net \(3,\)$"):
         check_state(own, {"0.bias": torch.zeros(4)}, source="f", what="Net", strict=False)
 
@@ -199,7 +233,7 @@ def test_check_state_messages() -> None:
 def test_check_state_leaves_out_counters_and_shortens_long_lists() -> None:
     own = small_module().state_dict()
     state = {k: v for k, v in own.items() if not k.endswith("num_batches_tracked")}
-    assert check_state(own, state, source="f", what="Net") == ([], [])
+    assert check_state(own, state, source="f", what="Net") == []
     many = {f"extra{i}": torch.zeros(1) for i in range(10)}
     with pytest.raises(ValueError, match=r"not in Net: extra0, .*, extra7 \(and 2 more\)$"):
         check_state(own, {**state, **many}, source="f", what="Net")
@@ -209,7 +243,7 @@ def test_check_state_reads_only_shapes_of_meta_tensors() -> None:
     with torch.device("meta"):
         own = small_module().state_dict()
     state = {k: torch.zeros(v.shape, dtype=v.dtype) for k, v in own.items()}
-    assert check_state(own, state, source="f", what="Net") == ([], [])
+    assert check_state(own, state, source="f", what="Net") == []
 
 
 # --- load_weights ----------------------------------------------------------------------------
@@ -222,7 +256,7 @@ def test_load_weights_copies_into_the_module_in_its_dtype(tmp_path: Path) -> Non
         tmp_path, "w.pt", {k: v + 1 if v.is_floating_point() else v for k, v in state.items()}
     )
     target = small_module()
-    assert load_weights(target, path) == LoadReport([], [], [])
+    assert load_weights(target, path) == LoadReport([], [])
     assert target[0].weight.dtype == torch.float32
     torch.testing.assert_close(target[0].weight, source[0].weight + 1)
     torch.testing.assert_close(target[1].running_var, source[1].running_var + 1)
@@ -231,10 +265,7 @@ def test_load_weights_copies_into_the_module_in_its_dtype(tmp_path: Path) -> Non
 def test_load_weights_default_layout_is_strict_and_named_after_the_class() -> None:
     module = small_module()
     state = {k: v for k, v in module.state_dict().items() if k != "0.bias"}
-    message = (
-        r"^state dict does not fit Sequential: missing in the file: 0.bias \| "
-        r"not in Sequential: none$"
-    )
+    message = r"^state dict does not fit Sequential: missing in the file: 0.bias$"
     with pytest.raises(ValueError, match=message):
         load_weights(module, state)
     with pytest.raises(
@@ -243,45 +274,41 @@ def test_load_weights_default_layout_is_strict_and_named_after_the_class() -> No
         load_weights(module, state, source="f.pt")
 
 
-def test_load_weights_prefix_ignore_and_drop() -> None:
+def test_load_weights_ignore_and_drop() -> None:
     module = small_module()
-    state = {f"net.{k}": v.clone() + 1 for k, v in module.state_dict().items()}
-    del state["net.1.num_batches_tracked"]  # optional: files older than PyTorch 0.4.1 lack it
+    state = {k: v.clone() + 1 for k, v in module.state_dict().items()}
+    del state["1.num_batches_tracked"]  # optional: files older than PyTorch 0.4.1 lack it
     state["head.weight"] = torch.zeros(1)
     state["aux.weight"] = torch.zeros(1)
-    layout = WeightLayout(
-        what="Net", prefix="net.", ignore=("aux.",), drop=(("head.", "the head"),), strict=True
-    )
+    layout = WeightLayout(what="Net", ignore=("aux.",), drop=(("head.", "the head"),), strict=True)
     with pytest.warns(
         UserWarning, match=r"^f.pt: dropped \['head.weight'\] \(the head\)$"
     ) as record:
         report = load_weights(module, state, layout, source="f.pt")
     assert len(record) == 1  # ignored keys go without a word
-    assert report == LoadReport([], [], ["head.weight"])
-    torch.testing.assert_close(module[0].bias, state["net.0.bias"])
+    assert report == LoadReport([], ["head.weight"])
+    torch.testing.assert_close(module[0].bias, state["0.bias"])
 
-    del state["net.0.bias"]
-    state["net.2.weight"] = torch.zeros(1)
-    message = (
-        r"^f.pt does not fit Net: missing in the file: net.0.bias \| not in Net: net.2.weight$"
-    )
+    del state["0.bias"]
+    state["2.weight"] = torch.zeros(1)
+    message = r"^f.pt does not fit Net: missing in the file: 0.bias \| not in Net: 2.weight$"
     with pytest.raises(ValueError, match=message):
         load_weights(module, state, layout, source="f.pt")
 
 
-def test_load_weights_not_strict_warns_with_the_keys() -> None:
+def test_load_weights_not_strict_allows_missing_keys_with_a_warning() -> None:
     module = small_module()
     before = module[0].bias.clone()
     state = {k: v for k, v in module.state_dict().items() if k != "0.bias"}
-    state["extra.weight"] = torch.zeros(1)
-    message = (
-        r"^f.pt: loaded Net with missing keys \['0.bias'\] \(left at their initial values\) "
-        r"and unexpected keys \['extra.weight'\] \(ignored\)$"
-    )
+    message = r"^f.pt: loaded Net with missing keys \['0.bias'\] \(left at their initial values\)$"
     with pytest.warns(UserWarning, match=message):
         report = load_weights(module, state, WeightLayout(what="Net"), source="f.pt")
-    assert report == LoadReport(["0.bias"], ["extra.weight"], [])
+    assert report == LoadReport(["0.bias"], [])
     assert torch.equal(module[0].bias, before)
+    # A key the net has no place for means another architecture, strict or not.
+    state["extra.weight"] = torch.zeros(1)
+    with pytest.raises(ValueError, match=r"^f.pt does not fit Net: not in Net: extra.weight$"):
+        load_weights(module, state, WeightLayout(what="Net"), source="f.pt")
 
 
 def test_load_weights_drop_unmatched() -> None:
@@ -292,7 +319,7 @@ def test_load_weights_drop_unmatched() -> None:
         UserWarning, match=r"dropped \['fc.weight', 'fc.bias'\] \(not part of the trunk\)"
     ):
         report = load_weights(module, state, layout)
-    assert report == LoadReport([], [], ["fc.weight", "fc.bias"])
+    assert report == LoadReport([], ["fc.weight", "fc.bias"])
 
 
 def test_load_weights_converts_first() -> None:
@@ -305,7 +332,7 @@ def test_load_weights_converts_first() -> None:
 
     state = {f"layer{k}": v + 1 for k, v in module.state_dict().items()}
     layout = WeightLayout(what="Net", strict=True, convert=convert)
-    assert load_weights(module, state, layout) == LoadReport([], [], [])
+    assert load_weights(module, state, layout) == LoadReport([], [])
     assert seen == [module]
     torch.testing.assert_close(module[0].weight, state["layer0.weight"])
 
@@ -314,10 +341,11 @@ def test_load_weights_refuses_weights_of_something_else() -> None:
     module = small_module()
     state = {"rgb_net.0.weight": torch.zeros(1)}
     message = (
-        r"^f.pt: no 'net.\*' keys, so these are not Net weights \(first keys: rgb_net.0.weight\)$"
+        r"^f.pt: no key such as '0.weight', so these are not Net weights "
+        r"\(first keys: rgb_net.0.weight\)$"
     )
     with pytest.raises(ValueError, match=message):
-        load_weights(module, state, WeightLayout(what="Net", prefix="net."), source="f.pt")
+        load_weights(module, state, WeightLayout(what="Net"), source="f.pt")
     message = (
         r"^state dict: no key such as '0.weight', so these are not Net weights "
         r"\(first keys: \(empty\)\)$"
@@ -330,7 +358,7 @@ def test_load_weights_on_the_meta_device_copies_nothing_but_checks_shapes() -> N
     state = small_module().state_dict()
     with torch.device("meta"):
         module = small_module()
-    assert load_weights(module, state) == LoadReport([], [], [])
+    assert load_weights(module, state) == LoadReport([], [])
     assert all(v.is_meta for v in module.state_dict().values())
     bad = {**state, "0.weight": torch.zeros(3, 3)}
     with pytest.raises(
@@ -339,3 +367,16 @@ def test_load_weights_on_the_meta_device_copies_nothing_but_checks_shapes() -> N
         load_weights(module, bad)
     with pytest.raises(ValueError, match="missing in the file: 0.bias"):
         load_weights(module, {k: v for k, v in state.items() if k != "0.bias"})
+
+
+def test_load_weights_names_the_files_keys_when_a_layout_renames_them() -> None:
+    module = small_module()
+    state = {f"layer{k}": v for k, v in module.state_dict().items()}
+    state["layer0.weight"] = torch.zeros(3, 3)
+
+    def convert(state: dict, target: nn.Module) -> dict:
+        return {k.removeprefix("layer"): v for k, v in state.items()}
+
+    layout = WeightLayout(what="Net", strict=True, convert=convert)
+    with pytest.raises(ValueError, match=r"'layer0.weight' \(-> '0.weight'\): file \(3, 3\)"):
+        load_weights(module, state, layout, source="f.pt")

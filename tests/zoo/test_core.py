@@ -406,7 +406,7 @@ def test_pickled_file_is_refused_unopened(zoo, monkeypatch, zipfile) -> None:
         ttczoo.zoo.load("x.tiny")
     message = str(err.value)
     assert message.startswith("zoo entry 'x.tiny': ")
-    assert f"{weights} is a pickled file (torch.save) named .safetensors" in message
+    assert f"{weights} is not a safetensors file" in message
     assert "zoo files are never unpickled" in message and "zoo add" in message
 
 
@@ -420,14 +420,31 @@ def test_load_state_reads_safetensors_only(tmp_path, monkeypatch) -> None:
     other = tmp_path / "w.pt"
     torch.save(state, other)
     _no_unpickling(monkeypatch)
-    with pytest.raises(ZooError, match=rf"zoo entry 'x.tiny': {other} is not a .safetensors file"):
+    with pytest.raises(ZooError, match=rf"zoo entry 'x.tiny': {other} is not a safetensors file"):
         load_state(other, "x.tiny")
+    # By its content, not its name: a download's URL may have no .safetensors suffix.
+    nameless = tmp_path / "content"
+    save_safetensors(state, nameless)
+    assert load_state(nameless, "x.tiny").keys() == state.keys()
+
+
+def test_a_zoo_weights_reference_is_safetensors_or_refused(zoo, monkeypatch) -> None:
+    """``zoo:NAME`` in init_weights / pretrained reads the file by content: never a pickle."""
+    data, state = write_tiny_entry(zoo, "x.tiny")
+    assert resolve_weights("zoo:x.tiny") == zoo / "x.tiny.safetensors"
+    weights = zoo / "x.tiny.safetensors"
+    torch.save(state, weights)
+    data["file"].update(sha256=sha256_file(weights), size=weights.stat().st_size)
+    write_manifest(data, zoo / "x.tiny.yaml")
+    _no_unpickling(monkeypatch)
+    with pytest.raises(ZooError, match="is not a safetensors file; zoo files are never unpickled"):
+        resolve_weights("zoo:x.tiny")
 
 
 def test_garbage_file_is_not_safetensors(zoo, monkeypatch) -> None:
     data, _ = write_tiny_entry(zoo, "x.tiny")
     weights = zoo / "x.tiny.safetensors"
-    weights.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00not json at all!")
+    weights.write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{not json at all!")
     data["file"].update(sha256=sha256_file(weights), size=weights.stat().st_size)
     write_manifest(data, zoo / "x.tiny.yaml")
     _no_unpickling(monkeypatch)

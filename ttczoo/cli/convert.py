@@ -62,7 +62,7 @@ def nearcollision(
         raise ValueError("give --mean S or --mean_from WINDOWS.h5 (one of them)")
     mean = mean if mean is not None else read_mean(mean_from)
     net = load_nearcollision_file(file, mean=mean, num_frames=num_frames)
-    _save(net.state_dict(), out, {"source": Path(file).name, "model": "TTCNet"})
+    _save(net.state_dict(), out, {"source": Path(file).name})  # one key: a stable hash
     print(
         f"{file} -> {out}: multi-stream VGG-16, {net.num_frames} frames, {IMAGE_SIZE} px, "
         f"target_mean {mean:g} s; use it with --config configs/paper/msvgg6.yaml "
@@ -80,7 +80,7 @@ def dronet(file: Path, *, out: Path) -> None:
     from ttczoo.convert.dronet import load_dronet_h5
 
     state = load_dronet_h5(file)
-    _save(state, Path(out), {"source": Path(file).name, "model": "DroNet"})
+    _save(state, Path(out), {"source": Path(file).name})
     print(f"{file} -> {out}: DroNet state dict ({len(state)} tensors)")
 
 

@@ -32,7 +32,10 @@ def describe(data: ClipDataModule) -> str:
             lines.append(f"{split:<6} {0:>10} {'-':>8} {'-':>8} {'-':>10}")
             continue
         windows = data.windows(split)
-        samples = len(data.dataset(split)) if len(windows) else 0
+        try:
+            samples = len(data.dataset(split)) if len(windows) else 0
+        except ValueError:  # e.g. unlabelled videos among the recordings: predict only
+            samples = "-"
         mean = f"{np.mean(windows.ttc_s):.3f}" if len(windows) else "-"
         lines.append(
             f"{split:<6} {len(names[split]):>10} {len(windows):>8} {samples:>8} {mean:>10}"

@@ -26,7 +26,7 @@ from ttczoo.data.datamodule import ClipDataModule
 from ttczoo.models import create_model
 from ttczoo.module import TTCModule
 
-__all__ = ["TTCCLI", "check_model", "expand_zoo_configs", "run_training"]
+__all__ = ["TTCCLI", "check_model", "check_source", "expand_zoo_configs", "run_training"]
 
 TRAINER_DEFAULTS = {
     "default_root_dir": "runs",
@@ -72,8 +72,9 @@ class TTCCLI(LightningCLI):
         config = self.config[self.subcommand] if self.subcommand else self.config
         try:
             check_model(config.model)
+            check_source(config.data.source)
         except (KeyError, TypeError, ValueError, FileNotFoundError, ttczoo.zoo.ZooError) as e:
-            self.parser.error(str(e))
+            self.parser.error(e.args[0] if isinstance(e, KeyError) and e.args else str(e))
 
     def _instantiate_trainer(self, config, callbacks):
         # `--trainer.enable_checkpointing false` means no checkpoint callback, ours included.
@@ -111,6 +112,20 @@ def check_model(model_config) -> None:
         )
         if model_config.get("init_weights"):
             net.load_weights(model_config["init_weights"])
+
+
+def check_source(source_config) -> None:
+    """Build the data source alone (cheap: sources read nothing until used), so a bad option
+    (an unknown benchmark, a fraction out of range) is a usage error, not a traceback."""
+    from ttczoo.publish import source_from_config
+
+    try:
+        source_from_config(
+            source_config.as_dict() if hasattr(source_config, "as_dict") else source_config
+        )
+    except Exception as e:  # noqa: BLE001 - jsonargparse wraps the source's own error
+        cause = e.__cause__ or e.__context__ or e
+        raise ValueError(f"data.source: {cause.args[0] if cause.args else cause}") from None
 
 
 def expand_zoo_configs(args: list[str]) -> list[str]:

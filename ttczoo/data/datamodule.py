@@ -99,7 +99,7 @@ class ClipDataModule(L.LightningDataModule):
         self._datasets: dict[str, ClipDataset] = {}
 
     def rule(self, split: str) -> WindowRule:
-        """How windows of ``split`` are cut."""
+        """How windows of ``split`` are cut (``predict``: as evaluation, whatever its split)."""
         step = self.window_step if split == "train" else self.eval_window_step
         return WindowRule(self.num_frames, self.frame_stride, self.horizon_s, self.fps, step)
 
@@ -145,17 +145,20 @@ class ClipDataModule(L.LightningDataModule):
         source = self._predict_source() if split == "predict" else split
         if split != "predict":
             self._require_labels(f"use the {split} split")
-            members = self.split_names()[split]
-            if not members:
-                raise ValueError(
-                    f"the {split} split of {self.source.describe()} is empty; add data or "
-                    "change the source's val_fraction / test_fraction"
-                )
-        windows = self.windows(source, with_targets_only=split != "predict")
-        if len(windows) == 0:
+        if source != "all" and not self.split_names()[source]:
             raise ValueError(
-                f"the {source} split of {self.source.describe()} has no window with a near "
-                f"collision within {self.horizon_s:g} s; nothing to train or score"
+                f"the {source} split of {self.source.describe()} is empty; add data or change "
+                "how the source splits it (its val_fraction / test_fraction, or files)"
+            )
+        windows = self.source.windows(
+            source, self.rule(split), with_targets_only=split != "predict"
+        )
+        if len(windows) == 0:
+            what = "window" if split == "predict" else "window with a near collision"
+            raise ValueError(
+                f"the {source} split of {self.source.describe()} has no {what} within "
+                f"{self.horizon_s:g} s ({self.num_frames} frames a window); nothing to "
+                + ("predict" if split == "predict" else "train or score")
             )
         dataset = ClipDataset(
             self.source.frames(),

@@ -170,6 +170,14 @@ class RecordingSource(ClipSource):
     split_seed: int = 0
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False, hash=False)
 
+    def __post_init__(self) -> None:
+        total = self.val_fraction + self.test_fraction
+        if not (0 <= self.val_fraction < 1 and 0 <= self.test_fraction < 1 and total < 1):
+            raise ValueError(
+                "val_fraction and test_fraction must be in [0, 1) with a sum below 1, got "
+                f"{self.val_fraction} and {self.test_fraction}"
+            )
+
     @abstractmethod
     def recording_paths(self) -> list[Path]:
         """The recording folders (after :meth:`prepare`)."""
@@ -219,7 +227,7 @@ class RecordingSource(ClipSource):
             if abs(r.fps - rule.fps) > 1e-6:
                 raise RecordingError(
                     f"recording {r.name} is at {r.fps:g} fps but the data module expects "
-                    f"fps={rule.fps:g}"
+                    f"fps={rule.fps:g} (videos are resampled to Videos.fps: give both)"
                 )
         members = set(self._split()[split])
         labels = [r.labels if i in members else r.labels[:0] for i, r in enumerate(recordings)]
@@ -287,7 +295,7 @@ class Videos(RecordingSource):
 
     Args:
         path: The video, image folder, or folder of them.
-        fps: Rate the frames are resampled to (the data module's ``fps``).
+        fps: Rate the frames are resampled to; the data module's ``fps`` must be the same.
         source_fps: The sources' frame rate; default the container's (videos) or 10 (images).
         store_size: Side of the square frames stored.
         allow_truncated: Keep the decoded prefix of a truncated video, warning, instead of failing.
@@ -427,15 +435,15 @@ class H5Windows(ClipSource):
                 f"{info.frames_per_window} frame(s) per window; choose 1..{info.frames_per_window}"
             )
         index = self._indices(split)[:: rule.window_step]
+        # A target beyond the horizon is no target within it (as the recordings' rule says).
+        ttc = info.labels[index].astype(np.float32)
+        ttc[~(ttc <= rule.horizon_s + 1e-6)] = np.nan
         if with_targets_only:
-            index = index[np.isfinite(info.labels[index])]
+            keep = np.isfinite(ttc)
+            index, ttc = index[keep], ttc[keep]
         file_index = list(self.paths).index(self._file_split(split))
         return WindowIndex(
-            np.full(len(index), file_index, dtype=np.int64),
-            index,
-            info.labels[index],
-            rule.num_frames,
-            1,
+            np.full(len(index), file_index, dtype=np.int64), index, ttc, rule.num_frames, 1
         )
 
     def frames(self) -> FrameReader:
@@ -458,9 +466,7 @@ class H5Windows(ClipSource):
         """The training labels' mean and std; the file's Mean / Variance when asked, or when
         there is no training file."""
         if not (self.target_mean_from_file or "train" not in self.files):
-            labels = self.info("train").labels[self._indices("train")]
-            labels = labels[np.isfinite(labels)]
-            return float(np.mean(labels)), float(np.std(labels))
+            return super().target_stats(rule)
         info = self._stats_file()
         if info.mean is None:
             raise H5FormatError(

@@ -7,7 +7,7 @@ the same way: a missing file names the path, a tensor of the wrong shape names t
 expected and the found shape, and keys that do not fit are listed by name.
 
     reference ──resolve_weights──► file ──read_weights──► {key: tensor}
-        ──layout.convert (a published format) / prefix / ignore / drop──► module keys
+        ──layout.convert (a published format) / ignore / drop──► module keys
         ──check_state──► module.load_state_dict
 
 A module says how its published weights are laid out with a :class:`WeightLayout` (timm's
@@ -18,6 +18,8 @@ package never imports what lies above it.
 
 from __future__ import annotations
 
+import argparse
+import pathlib
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -38,28 +40,40 @@ __all__ = [
     "read_weights",
     "resolve_weights",
     "unwrap_state_dict",
+    "weights_format",
 ]
 
 # Wrappers that training scripts put around a state dict (timm's train.py, Lightning, ...).
 _NESTED_KEYS = ("state_dict", "model")
 # A counter, not a weight: files saved before PyTorch 0.4.1 (e.g. pytorch-i3d's) lack it.
 _OPTIONAL_SUFFIXES = ("num_batches_tracked",)
-_KERAS_SUFFIXES = (".h5", ".hdf5")
+_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+# Objects training scripts save beside their weights (timm's train.py: its argparse namespace;
+# a config holding paths); constructing them runs no code of the file's choosing.
+_SAFE_GLOBALS = (
+    argparse.Namespace,
+    pathlib.PosixPath,
+    pathlib.WindowsPath,
+    pathlib.PurePosixPath,
+    pathlib.PureWindowsPath,
+)
 # Keys listed in a message before "and N more".
 _SHOWN = 8
 
 
 class LoadReport(NamedTuple):
-    """What a load left out, by key (the module's names, with the file's prefix).
+    """What a load left out.
+
+    A file key the module has no place for is an error, unless its layout ignores or drops it,
+    so a successful load has only these two kinds of gaps.
 
     Attributes:
-        missing: The module's keys the file lacks (left at their initial values).
-        unexpected: The file's keys the module has no place for (ignored).
+        missing: The module's keys the file lacks (left at their initial values; a layout that
+            is not ``strict`` allows them).
         dropped: The file's keys dropped on purpose, e.g. a classifier the head replaces.
     """
 
     missing: list[str]
-    unexpected: list[str]
     dropped: list[str]
 
 
@@ -69,10 +83,11 @@ class WeightLayout:
 
     Attributes:
         what: The model, for messages (``"VGG-16"``).
-        prefix: The prefix of the module's keys in the file (``"features."``).
         ignore: Key prefixes skipped silently (a classifier the format is known to carry).
         drop: ``(key prefix, reason)`` pairs skipped with a warning that gives the reason.
-        strict: Every module key must be filled and every file key used.
+        strict: Every module key must be filled; otherwise missing ones are warned about. (A
+            file key with no place in the module is always an error, unless ignored or dropped:
+            it means another architecture.)
         drop_unmatched: When set, file keys the module has no place for are dropped with a
             warning giving this reason (a classifier of a whole-model checkpoint), instead of
             counting as unexpected.
@@ -81,7 +96,6 @@ class WeightLayout:
     """
 
     what: str
-    prefix: str = ""
     ignore: tuple[str, ...] = ()
     drop: tuple[tuple[str, str], ...] = ()
     strict: bool = False
@@ -108,14 +122,29 @@ def resolve_weights(reference: str | Path) -> Path:
     )
 
 
-def read_weights(path: str | Path, *, what: str = "model") -> dict[str, Tensor]:
-    """Read the tensors of a weights file by its suffix.
+def weights_format(path: str | Path) -> str:
+    """``"safetensors"``, ``"hdf5"`` or ``"torch"``: a file's format by its first bytes, not its
+    name (a download's URL may have none)."""
+    with open(path, "rb") as f:
+        head = f.read(9)
+    if head.startswith(_HDF5_MAGIC):
+        return "hdf5"
+    # safetensors: a little-endian u64 header length, then the JSON header's "{"; that length
+    # may well start with 0x80 (pickle's PROTO opcode), so look at the header's "{" first.
+    if head[8:9] == b"{":
+        return "safetensors"
+    return "torch"
 
-    ``.safetensors``: safetensors (never unpickled); ``.h5``/``.hdf5``: Keras 2 weights, keys
+
+def read_weights(path: str | Path, *, what: str = "model") -> dict[str, Tensor]:
+    """Read the tensors of a weights file, by its format (:func:`weights_format`).
+
+    Safetensors is read with ``safe_open`` (never unpickled); HDF5 as Keras 2 weights, keys
     ``layer/weight`` in Keras' own layout (a :class:`WeightLayout` ``convert`` maps them);
-    anything else: a torch file read with ``weights_only=True``. A dict nested under
-    ``"state_dict"`` or ``"model"`` (a training checkpoint) is unwrapped, and a ``module.`` prefix
-    on every key (``nn.DataParallel``) removed.
+    anything else as a torch file with ``weights_only=True`` (plain tensors and containers, plus
+    the argument namespaces and paths that training scripts save beside them). A state dict
+    nested under ``"state_dict"`` or ``"model"`` (a training checkpoint) is unwrapped, and a
+    ``module.`` prefix on every key (``nn.DataParallel``) removed.
 
     Raises:
         FileNotFoundError: If there is no such file.
@@ -124,14 +153,20 @@ def read_weights(path: str | Path, *, what: str = "model") -> dict[str, Tensor]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{what} weights not found: {path}")
-    suffix = path.suffix.lower()
-    if suffix == ".safetensors":
+    fmt = weights_format(path)
+    if path.suffix.lower() == ".safetensors" and fmt != "safetensors":
+        raise ValueError(
+            f"{path} is named .safetensors but is not a safetensors file (a torch pickle?); it is "
+            "not unpickled"
+        )
+    if fmt == "safetensors":
         state: object = _read_safetensors(path)
-    elif suffix in _KERAS_SUFFIXES:
+    elif fmt == "hdf5":
         state = _read_keras_h5(path)
     else:
         try:
-            state = torch.load(path, map_location="cpu", weights_only=True)
+            with torch.serialization.safe_globals(list(_SAFE_GLOBALS)):
+                state = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as e:  # noqa: BLE001 - a corrupt pickle or zip raises anything
             raise ValueError(
                 f"{path}: cannot be read as {what} weights ({type(e).__name__}: {e})"
@@ -147,7 +182,8 @@ def unwrap_state_dict(obj: object, *, source: str = "state dict") -> dict[str, T
         ValueError: If ``obj`` holds no mapping of names to tensors (the first offender named).
     """
     state = obj
-    while isinstance(state, Mapping) and not any(isinstance(v, Tensor) for v in state.values()):
+    while isinstance(state, Mapping):
+        # A checkpoint keeps its weights under one of these, beside counters and settings.
         inner = next((state[k] for k in _NESTED_KEYS if isinstance(state.get(k), Mapping)), None)
         if inner is None:
             break
@@ -168,14 +204,6 @@ def unwrap_state_dict(obj: object, *, source: str = "state dict") -> dict[str, T
 def _read_safetensors(path: Path) -> dict[str, Tensor]:
     from safetensors import SafetensorError, safe_open
 
-    with open(path, "rb") as f:
-        head = f.read(9)
-    # safetensors: a little-endian u64 header length, then the JSON header's "{"; that length
-    # may well start with 0x80 (pickle's PROTO opcode), so look at the header first.
-    if head[8:9] != b"{" and (head.startswith(b"PK\x03\x04") or head[:1] == b"\x80"):
-        raise ValueError(
-            f"{path} is a pickled file (torch.save) named .safetensors; it is not unpickled"
-        )
     try:
         with safe_open(str(path), framework="pt", device="cpu") as f:
             return {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 - safe_open API
@@ -227,44 +255,49 @@ def check_state(
     *,
     source: str | Path,
     what: str,
-    prefix: str = "",
+    names: Mapping[str, str] | None = None,
     strict: bool = True,
-) -> tuple[list[str], list[str]]:
-    """Check that ``state`` fits ``own`` (a module's state dict): shapes always, keys if strict.
+) -> list[str]:
+    """Check that ``state`` fits ``own`` (a module's state dict) key by key and shape by shape.
 
     Args:
         own: The module's state dict (meta tensors are fine: only shapes are read).
         state: The tensors to load, in the module's key names.
         source: The file, for messages.
         what: The model, for messages.
-        prefix: How the file names the module's keys, for messages.
-        strict: Missing or unexpected keys are an error.
+        names: The file's name of a ``state`` key where it differs (``rgb_net.0.0.weight`` for
+            ``backbone.features.0.weight``), for messages.
+        strict: Missing keys are an error too (otherwise they are returned).
 
     Returns:
-        ``(missing, unexpected)``, with ``prefix`` on the keys; missing ``num_batches_tracked``
-        counters are not reported.
+        The missing keys (``num_batches_tracked`` counters are not reported).
 
     Raises:
-        ValueError: Naming every mis-shaped key with both shapes, and (strict) the missing and
-            unexpected keys.
+        ValueError: Naming every mis-shaped key with both shapes, the keys ``own`` has no place
+            for, and (strict) the missing ones.
     """
+    names = names or {}
+
+    def named(key: str) -> str:
+        return f"'{names[key]}' (-> '{key}')" if names.get(key, key) != key else f"'{key}'"
+
     wrong = [
-        f"'{prefix}{k}': file {tuple(v.shape)}, {what} {tuple(own[k].shape)}"
+        f"{named(k)}: file {tuple(v.shape)}, {what} {tuple(own[k].shape)}"
         for k, v in state.items()
         if k in own and tuple(own[k].shape) != tuple(v.shape)
     ]
-    missing = [f"{prefix}{k}" for k in own if k not in state and not k.endswith(_OPTIONAL_SUFFIXES)]
-    unexpected = [f"{prefix}{k}" for k in state if k not in own]
+    missing = [k for k in own if k not in state and not k.endswith(_OPTIONAL_SUFFIXES)]
+    unexpected = [names.get(k, k) for k in state if k not in own]
     problems = []
     if wrong:
         problems.append("shape mismatch: " + "; ".join(wrong[:_SHOWN]))
     if strict and missing:
         problems.append("missing in the file: " + _listed(missing))
-    if strict and unexpected:
+    if unexpected:
         problems.append(f"not in {what}: " + _listed(unexpected))
     if problems:
         raise ValueError(f"{source} does not fit {what}: " + " | ".join(problems))
-    return missing, unexpected
+    return missing
 
 
 def load_weights(
@@ -276,9 +309,11 @@ def load_weights(
 ) -> LoadReport:
     """Load a weights file (or state dict) into ``module`` through its ``layout``.
 
-    The file's key ``layout.prefix + k`` fills the module's ``k``; keys under ``layout.ignore``
-    are skipped silently, keys under a ``layout.drop`` prefix with a warning naming them and the
-    reason. Without ``strict``, missing and unexpected keys are reported with a warning.
+    The file's key ``k`` (after ``layout.convert``) fills the module's ``k``; keys under
+    ``layout.ignore`` are skipped silently, keys under a ``layout.drop`` prefix (or, with
+    ``drop_unmatched``, keys that fit nothing) with a warning naming them and the reason. Any
+    other key the module has no place for is an error. Without ``strict``, missing keys are
+    allowed, with a warning.
 
     Args:
         module: Receives the tensors (on the meta device, only the check runs).
@@ -287,12 +322,13 @@ def load_weights(
         source: Names the weights in messages (default: the file).
 
     Returns:
-        The :class:`LoadReport`: keys after the layout's ``convert``, with its ``prefix``.
+        The :class:`LoadReport`, in the module's key names.
 
     Raises:
         FileNotFoundError: No such file.
         ValueError: A file that is not weights, a tensor of the wrong shape, no key that fits,
-            or (strict) missing / unexpected keys; the message names the keys and shapes.
+            keys of another architecture, or (strict) missing keys; messages name the file's
+            keys and both shapes.
     """
     layout = layout or WeightLayout(what=type(module).__name__, strict=True)
     if isinstance(weights, Mapping):
@@ -300,6 +336,7 @@ def load_weights(
     else:
         path = resolve_weights(weights)
         state, source = read_weights(path, what=layout.what), source or path
+    file_key = {id(v): k for k, v in state.items()}  # a renamed tensor is the same object
     if layout.convert is not None:
         try:
             state = layout.convert(state, module)
@@ -308,48 +345,44 @@ def load_weights(
             raise type(e)(f"{source}: {message}") from None
     own = module.state_dict()
     found: dict[str, Tensor] = {}
-    unused: dict[str, Tensor] = {}
+    names: dict[str, str] = {}
     dropped: dict[str, list[str]] = {}
     for key, tensor in state.items():
+        name = file_key.get(id(tensor), key)
         reason = next((r for p, r in layout.drop if key.startswith(p)), None)
         if reason is not None:
-            dropped.setdefault(reason, []).append(key)
+            dropped.setdefault(reason, []).append(name)
         elif key.startswith(layout.ignore):
             continue
-        elif key.startswith(layout.prefix) and key.removeprefix(layout.prefix) in own:
-            found[key.removeprefix(layout.prefix)] = tensor
+        elif key in own:
+            found[key], names[key] = tensor, name
         elif layout.drop_unmatched is not None:
-            dropped.setdefault(layout.drop_unmatched, []).append(key)
+            dropped.setdefault(layout.drop_unmatched, []).append(name)
         else:
-            unused[key] = tensor
-    if not found and own:
-        sample = ", ".join(list(state)[:5]) or "(empty)"
-        wanted = f"'{layout.prefix}*' keys" if layout.prefix else f"key such as {next(iter(own))!r}"
+            found[key] = tensor  # no place for it: check_state names it
+            names[key] = name
+    if not any(k in own for k in found) and own:
+        sample = ", ".join(list(file_key.values())[:5]) or "(empty)"
         raise ValueError(
-            f"{source}: no {wanted}, so these are not {layout.what} weights (first keys: {sample})"
+            f"{source}: no key such as {next(iter(own))!r}, so these are not {layout.what} "
+            f"weights (first keys: {sample})"
         )
-    missing, _ = check_state(
-        own, found, source=source, what=layout.what, prefix=layout.prefix, strict=False
+    missing = check_state(
+        own, found, source=source, what=layout.what, names=names, strict=layout.strict
     )
-    unexpected = list(unused)
-    if layout.strict and (missing or unexpected):
-        raise ValueError(
-            f"{source} does not fit {layout.what}: missing in the file: "
-            f"{_listed(missing) or 'none'} | not in {layout.what}: {_listed(unexpected) or 'none'}"
-        )
     if not _on_meta(module):
         dtypes = {k: own[k].dtype for k in found}
         module.load_state_dict({k: v.to(dtypes[k]) for k, v in found.items()}, strict=False)
     for reason, keys in dropped.items():
         warnings.warn(f"{source}: dropped {keys} ({reason})", UserWarning, stacklevel=2)
-    if missing or unexpected:
+    if missing:
         warnings.warn(
-            f"{source}: loaded {layout.what} with missing keys {missing or 'none'} "
-            f"(left at their initial values) and unexpected keys {unexpected or 'none'} (ignored)",
+            f"{source}: loaded {layout.what} with missing keys {missing} (left at their "
+            "initial values)",
             UserWarning,
             stacklevel=2,
         )
-    return LoadReport(missing, unexpected, [k for keys in dropped.values() for k in keys])
+    return LoadReport(missing, [k for keys in dropped.values() for k in keys])
 
 
 def _on_meta(module: nn.Module) -> bool:

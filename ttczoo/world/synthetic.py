@@ -94,6 +94,7 @@ class SyntheticWorld(RecordingSource):
     hallway_width_m: tuple[float, float] = (2.4, 5.0)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.num_recordings < 0 or self.max_people < 0:
             raise ValueError("num_recordings and max_people must be >= 0")
         if not (self.duration_s > 0 and self.fps > 0 and self.horizon_s > 0):

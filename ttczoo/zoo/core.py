@@ -278,12 +278,23 @@ def get(name: str, *, progress: bool = True) -> Path:
     return entry_file(name, download=True, progress=progress)
 
 
+def _require_safetensors(path: Path, entry: str) -> None:
+    """Refuse, unread, an entry's file that is not safetensors (by its content, not its name)."""
+    from ttczoo.models.weights import weights_format
+
+    if weights_format(path) != "safetensors":
+        raise ZooError(
+            f"zoo entry {entry!r}: {path} is not a safetensors file; zoo files are never "
+            "unpickled. Convert a checkpoint with `python -m ttczoo zoo add` or "
+            "`python -m ttczoo zoo import`"
+        )
+
+
 def load_state(path: Path, entry: str) -> dict[str, Tensor]:
     """The tensors of an entry's safetensors file; anything else (a pickle) is refused unread."""
     from ttczoo.models.weights import read_weights
 
-    if path.suffix != ".safetensors":
-        raise ZooError(f"zoo entry {entry!r}: {path} is not a .safetensors file")
+    _require_safetensors(path, entry)
     try:
         return read_weights(path, what=f"zoo entry {entry!r}")
     except ValueError as e:
@@ -378,8 +389,10 @@ def load(
 
 
 def resolve_weights(name: str) -> str:
-    """``zoo:NAME`` -> the verified local file of entry NAME (a ``weights source``)."""
-    return str(entry_file(info(name)))
+    """``zoo:NAME`` -> the verified local safetensors file of entry NAME (a weights source)."""
+    path = entry_file(info(name))
+    _require_safetensors(path, name)
+    return str(path)
 
 
 def verify(*, progress: bool = False) -> builtins.list[tuple[str, Path | None, str]]:

@@ -85,7 +85,7 @@ def test_alexnet_loads_torchvision_state_dict(alexnet_file) -> None:
     x = torch.randn(3, 3, 64, 64)
     with torch.no_grad():
         torch.testing.assert_close(backbone.forward_frames(x), reference(x))
-    assert backbone.load_pretrained(path) == LoadReport([], [], [])  # classifier.* ignored silently
+    assert backbone.load_pretrained(path) == LoadReport([], [])  # classifier.* ignored silently
 
 
 def test_alexnet_reports_missing_and_unexpected_keys(alexnet_file, tmp_path: Path) -> None:
@@ -94,12 +94,18 @@ def test_alexnet_reports_missing_and_unexpected_keys(alexnet_file, tmp_path: Pat
     state["extra.weight"] = torch.zeros(1)
     torch.save(state, tmp_path / "partial.pth")
     backbone = AlexNet(image_size=64)
+    # A key with no place in the net means another architecture: refused, named.
+    with pytest.raises(
+        ValueError, match=r"partial.pth does not fit AlexNet: not in AlexNet: extra.weight"
+    ):
+        backbone.load_pretrained(tmp_path / "partial.pth")
+    del state["extra.weight"]
+    torch.save(state, tmp_path / "partial.pth")
     with pytest.warns(
         UserWarning, match=r"loaded AlexNet with missing keys \['features.10.bias'\]"
-    ) as record:
+    ):
         report = backbone.load_pretrained(tmp_path / "partial.pth")
-    assert "unexpected keys ['extra.weight']" in str(record[0].message)
-    assert (report.missing, report.unexpected) == (["features.10.bias"], ["extra.weight"])
+    assert report == (["features.10.bias"], [])
     torch.testing.assert_close(backbone.features[8].bias, state["features.8.bias"])
 
 

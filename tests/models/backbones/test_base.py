@@ -88,13 +88,13 @@ def test_default_weight_layout_is_the_backbones_own_keys(tmp_path: Path) -> None
     torch.manual_seed(0)
     source, target = Toy(), Toy()
     layout = target.weight_layout()
-    assert (layout.what, layout.prefix, layout.strict) == ("Toy", "", True)
+    assert (layout.what, layout.strict) == ("Toy", True)
     torch.save(source.state_dict(), tmp_path / "toy.pt")
-    assert target.load_pretrained(tmp_path / "toy.pt") == LoadReport([], [], [])
+    assert target.load_pretrained(tmp_path / "toy.pt") == LoadReport([], [])
     torch.testing.assert_close(target.conv.weight, source.conv.weight)
     state = {k: v for k, v in source.state_dict().items() if k != "bn.bias"}
     with pytest.raises(
-        ValueError, match=r"^state dict does not fit Toy: missing in the file: bn.bias \|"
+        ValueError, match=r"^state dict does not fit Toy: missing in the file: bn.bias$"
     ):
         target.load_pretrained(state)
     with pytest.raises(FileNotFoundError, match="absent.pt"):

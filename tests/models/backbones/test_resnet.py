@@ -88,7 +88,7 @@ def torchvision_file(name: str, path: Path) -> tuple[nn.Module, dict[str, torch.
 
 def test_resnet18_loads_torchvision_state_dict(resnet18: ResNet, tmp_path: Path) -> None:
     reference, _ = torchvision_file("resnet18", tmp_path / "resnet18.pth")
-    assert resnet18.load_pretrained(tmp_path / "resnet18.pth") == ([], [], [])  # fc.* ignored
+    assert resnet18.load_pretrained(tmp_path / "resnet18.pth") == ([], [])  # fc.* ignored
     x = torch.randn(2, 3, 32, 32)
     with torch.no_grad():
         trunk = nn.Sequential(*list(reference.children())[:-2])  # torchvision's own modules
@@ -114,7 +114,7 @@ def test_deeper_resnets_take_torchvision_state_dicts(name: str) -> None:
     }
     backbone = on_meta(BACKBONES.build, name)
     report = backbone.load_pretrained(state)  # fc.* is ignored without a word
-    assert report == ([], [], [])
+    assert report == ([], [])
     other = "resnet50" if name == "resnet34" else "resnet34"
     with pytest.raises(
         ValueError, match=rf"does not fit ResNet-{RESNETS[other][2]}: shape mismatch"
@@ -128,13 +128,26 @@ def test_resnet_reports_keys_and_refuses_another_depth(resnet18: ResNet, tmp_pat
     state["layer5.0.conv1.weight"] = torch.zeros(1)
     torch.save(state, tmp_path / "partial.pth")
     backbone = BACKBONES.build("resnet18", image_size=32)
+    # Keys of a deeper net are refused, named...
+    message = r"partial.pth does not fit ResNet-18: not in ResNet-18: layer5.0.conv1.weight"
+    with pytest.raises(ValueError, match=message):
+        backbone.load_pretrained(tmp_path / "partial.pth")
+    # ...and so is a ResNet-34 file, whose extra blocks have shapes a ResNet-18 also has.
+    r34 = on_meta(tv.resnet34).state_dict()
+    torch.save({k: torch.zeros(v.shape) for k, v in r34.items()}, tmp_path / "r34.pth")
+    message = r"r34.pth does not fit ResNet-18: not in ResNet-18: layer1.2"
+    with pytest.raises(ValueError, match=message):
+        backbone.load_pretrained(tmp_path / "r34.pth")
+    # Missing keys alone are left at their initial values, with a warning.
+    del state["layer5.0.conv1.weight"]
+    torch.save(state, tmp_path / "partial.pth")
     message = (
         r"partial.pth: loaded ResNet-18 with missing keys \['layer4.1.bn2.running_var'\] "
-        r"\(left at their initial values\) and unexpected keys \['layer5.0.conv1.weight'\]"
+        r"\(left at their initial values\)$"
     )
     with pytest.warns(UserWarning, match=message):
         report = backbone.load_pretrained(tmp_path / "partial.pth")
-    assert report == (["layer4.1.bn2.running_var"], ["layer5.0.conv1.weight"], [])
+    assert report == (["layer4.1.bn2.running_var"], [])
     torch.testing.assert_close(
         backbone.layer4[1].bn2.running_mean, state["layer4.1.bn2.running_mean"]
     )

@@ -162,8 +162,9 @@ def test_checkpoint_errors_name_keys_and_shapes(tmp_path: Path) -> None:
     bad = dict(state)
     bad[key] = torch.zeros(bad[key].shape[0], 1, *bad[key].shape[2:])
     torch.save(bad, tmp_path / "gray.pth")
+    # Named as the file names it, and as the net does.
     message = (
-        rf"gray.pth does not fit timm test_resnet: shape mismatch: 'model.{key}': "
+        rf"gray.pth does not fit timm test_resnet: shape mismatch: '{key}' \(-> 'model.{key}'\): "
         r"file \(\d+, 1, 3, 3\), timm test_resnet \(\d+, 3, 3, 3\)"
     )
     with pytest.raises(ValueError, match=message):
@@ -174,6 +175,15 @@ def test_checkpoint_errors_name_keys_and_shapes(tmp_path: Path) -> None:
     message = r"partial.pth does not fit timm test_resnet: missing in the file: model\.layer4\..*"
     with pytest.raises(ValueError, match=message):
         backbone.load_pretrained(tmp_path / "partial.pth")
+
+
+def test_a_checkpoint_of_another_depth_is_refused(tmp_path: Path) -> None:
+    """resnet34's extra blocks sit in modules resnet18 has: not a head to drop, another net."""
+    torch.save(timm.create_model("resnet34").state_dict(), tmp_path / "r34.pth")
+    backbone = on_meta(TimmBackbone, "resnet18", image_size=32)
+    message = r"r34.pth: layer1.2.conv1.weight, .* belong to modules of timm resnet18 but fit none"
+    with pytest.raises(ValueError, match=message):
+        backbone.load_pretrained(tmp_path / "r34.pth")
 
 
 def test_match_checkpoint_keys() -> None:

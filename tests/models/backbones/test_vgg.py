@@ -82,7 +82,7 @@ def test_pretrained_vgg16_loads_features_and_ignores_classifier(vgg_state, vgg_f
         backbone = BACKBONES.build("vgg16", image_size=32, pretrained=str(vgg_file))
     torch.testing.assert_close(backbone.features[28].bias, vgg_state["features.28.bias"])
     torch.testing.assert_close(backbone.features[0].weight, vgg_state["features.0.weight"])
-    assert backbone.load_pretrained(vgg_file) == LoadReport([], [], [])
+    assert backbone.load_pretrained(vgg_file) == LoadReport([], [])
 
 
 def test_pretrained_vgg16_reports_missing_and_unexpected_keys(vgg_state, tmp_path: Path) -> None:
@@ -91,12 +91,14 @@ def test_pretrained_vgg16_reports_missing_and_unexpected_keys(vgg_state, tmp_pat
     path = tmp_path / "partial.pth"
     torch.save(state, path)
     backbone = VGG16(image_size=32)
-    with pytest.warns(
-        UserWarning, match=r"loaded VGG-16 with missing keys \['features.28.bias'\]"
-    ) as record:
+    # A key with no place in the net means another architecture: refused, named.
+    with pytest.raises(ValueError, match=r"partial.pth does not fit VGG-16: not in VGG-16: extra"):
+        backbone.load_pretrained(path)
+    del state["extra.weight"]
+    torch.save(state, path)
+    with pytest.warns(UserWarning, match=r"loaded VGG-16 with missing keys \['features.28.bias'\]"):
         report = backbone.load_pretrained(path)
-    assert "unexpected keys ['extra.weight']" in str(record[0].message)
-    assert (report.missing, report.unexpected) == (["features.28.bias"], ["extra.weight"])
+    assert report == (["features.28.bias"], [])
     torch.testing.assert_close(backbone.features[26].bias, vgg_state["features.26.bias"])
 
 

@@ -161,8 +161,19 @@ class TimmBackbone(FrameBackbone):
 
         def rename(state: dict[str, Tensor], module: nn.Module) -> dict[str, Tensor]:
             # File keys matched to the features model's become this module's ("model." + key);
-            # the rest keep their names, fit nothing, and are dropped.
-            mapping = match_checkpoint_keys(module.model.state_dict(), state)
+            # the rest keep their names and are dropped, if they belong to modules the features
+            # model does not have (a classifier, a head): keys under one of its own modules mean
+            # another depth or variant.
+            own = module.model.state_dict()
+            mapping = match_checkpoint_keys(own, state)
+            tops = {k.removeprefix("model.").split(".")[0] for k in own}
+            foreign = [k for k in state if k not in mapping and not tops.isdisjoint(_tops(k))]
+            if foreign:
+                listed = ", ".join(foreign[:6]) + (" ..." if len(foreign) > 6 else "")
+                raise ValueError(
+                    f"{listed} belong to modules of {what} but fit none of its weights: a "
+                    "checkpoint of another depth or variant?"
+                )
             return {(f"model.{mapping[k]}" if k in mapping else k): v for k, v in state.items()}
 
         return WeightLayout(
@@ -171,6 +182,14 @@ class TimmBackbone(FrameBackbone):
             drop_unmatched=f"not part of {what}'s features model",
             convert=rename,
         )
+
+
+def _tops(key: str) -> set[str]:
+    """The names a whole-model key's top-level module may have in a features model: its first
+    component, and its first two joined (timm's feature wrappers flatten ``stages.0`` into
+    ``stages_0``)."""
+    parts = key.split(".")
+    return {parts[0], "_".join(parts[:2])} if len(parts) > 2 else {parts[0]}
 
 
 def _per_channel(values: Iterable[float], channels: int) -> tuple[float, ...]:
