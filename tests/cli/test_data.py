@@ -222,3 +222,20 @@ def test_some_unlabelled_videos_are_summarised_not_a_traceback(tmp_path, capsys)
     out = capsys.readouterr().out
     assert "(1 unlabelled: predict only)" in out
     assert re.search(r"^train\s+\d+\s+\d+\s+-", out, re.M)  # windows counted, no samples
+
+
+def test_configs_compose_as_in_fit_and_training_options_are_left_out(recordings, tmp_path, capsys):
+    """A later config that names another source class replaces the first one's (init_args of
+    the old class do not leak into the new); -c, --trainer.* and --model.* are fit's."""
+    first = tmp_path / "world.yaml"
+    first.write_text("data:\n  source:\n    class_path: SyntheticWorld\n    init_args: {seed: 3}\n")
+    second = tmp_path / "recs.yaml"
+    second.write_text(
+        f"data:\n  source:\n    class_path: Recordings\n    init_args: {{path: {recordings}}}\n"
+    )
+    main(
+        ["-c", str(first), "--config", str(second), "--trainer.max_epochs", "3",
+         "--model.backbone", "vgg16", "--model.num_frames", "2"]
+    )  # fmt: skip
+    out = capsys.readouterr().out
+    assert f"{recordings}:" in out and "synthetic world" not in out

@@ -80,33 +80,51 @@ def _parser() -> ArgumentParser:
     return parser
 
 
+def _data_overrides(args: list[str]) -> list[str]:
+    """The ``--data.*`` options of a training command line; the rest (trainer, model, ...) is
+    for training and left out."""
+    kept, keep = [], False
+    for arg in args:
+        if arg.startswith("-"):
+            keep = arg.split("=", 1)[0].split(".", 1)[0] == "--data"
+        if keep:
+            kept.append(arg)
+    return kept
+
+
 def main(argv: list[str] | None = None) -> None:
     cli = argparse.ArgumentParser(
         prog="python -m ttczoo data", description=__doc__.split("\n\n")[1], add_help=False
     )
     cli.add_argument("-h", "--help", action="store_true")
-    cli.add_argument("--config", action="append", default=[], help="YAML config(s), as for fit")
+    cli.add_argument(
+        "-c", "--config", action="append", default=[], help="YAML config(s) or zoo:NAME, as for fit"
+    )
     for key in MODEL_TO_DATA:
         cli.add_argument(f"--model.{key}", dest=key, default=None, help=f"as fit's --model.{key}")
-    args, overrides = cli.parse_known_args(argv)
+    args, rest = cli.parse_known_args(argv)
     if args.help:
         cli.print_help()
         print("\nand the data options, as for fit:")
         _parser().print_help()
         return
-    merged = OmegaConf.merge(*(_load(c) for c in args.config)) if args.config else {}
-    sections = OmegaConf.to_container(merged, resolve=False) if merged else {}
-    data_cfg = dict(sections.get("data") or {})
-    data_cfg.setdefault("source", DEFAULT_SOURCE)
-    model_cfg = sections.get("model") or {}
-    for key in MODEL_TO_DATA:  # the data follows the model, as the training CLI links it
-        value = getattr(args, key) if getattr(args, key) is not None else model_cfg.get(key)
-        if value is not None:
-            data_cfg[key] = value
+    # Each config's data section goes in as a config of its own, in order, so a later one
+    # replaces a source (class_path) or overrides values as in fit; the model's frames and
+    # horizon follow into the data, as the training CLI links them.
+    data_configs = [{"source": DEFAULT_SOURCE}]
+    for config in args.config:
+        sections = OmegaConf.to_container(_load(config), resolve=False) or {}
+        data_cfg = dict(sections.get("data") or {})
+        model_cfg = sections.get("model") or {}
+        data_cfg.update({k: model_cfg[k] for k in MODEL_TO_DATA if model_cfg.get(k) is not None})
+        data_configs.append(data_cfg)
+    linked = {k: getattr(args, k) for k in MODEL_TO_DATA if getattr(args, k) is not None}
+    data_configs.append(linked)
     parser = _parser()
-    # The data section goes in as a config, so dotted overrides apply on top, as in fit.
-    section = OmegaConf.to_yaml(OmegaConf.create({"data": data_cfg}))
-    namespace = parser.parse_args(["--data_config", section, *overrides])
+    given = []
+    for data_cfg in data_configs:
+        given += ["--data_config", OmegaConf.to_yaml(OmegaConf.create({"data": data_cfg}))]
+    namespace = parser.parse_args([*given, *_data_overrides(rest)])
     data = parser.instantiate(namespace).data
     data.prepare_data()
     print(describe(data))
