@@ -37,7 +37,7 @@ model:
 data:
   # Many short recordings: the model generalises from the number of distinct hallways and
   # near collisions (40 x 30 s overfitted; 100 x 20 s, 8 epochs: 0.76x the constant baseline;
-  # 160 x 20 s, 10 epochs: 0.62x on world version 1, 0.64x on version 2).
+  # 160 x 20 s, 10 epochs: 0.62x on world version 2, this config as it stands).
   source:
     class_path: SyntheticWorld
     init_args:
