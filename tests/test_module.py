@@ -101,7 +101,7 @@ def test_a_checkpoint_records_the_actual_target_mean_and_no_init_weights(tmp_pat
     assert model.hparams.target_mean is None and model.hparams.init_weights == str(weights)
     path = _save_checkpoint(model, tmp_path / "m.ckpt")
     weights.unlink()  # the checkpoint must not need it
-    hparams = torch.load(path, map_location="cpu", weights_only=False)["hyper_parameters"]
+    hparams = torch.load(path, map_location="cpu", weights_only=True)["hyper_parameters"]
     assert hparams["init_weights"] is None
     assert hparams["target_mean"] == pytest.approx(1.75)
     restored = TTCModule.load_from_checkpoint(path)

@@ -114,7 +114,7 @@ def test_fit_links_the_model_into_the_data_checkpoints_and_tests_after_fit(train
 
 
 def test_the_checkpoint_records_its_target_mean_and_no_init_weights(trained):
-    checkpoint = torch.load(trained["best"][0], map_location="cpu", weights_only=False)
+    checkpoint = torch.load(trained["best"][0], map_location="cpu", weights_only=True)
     hparams = checkpoint["hyper_parameters"]
     assert hparams["target_mean"] == pytest.approx(trained["target_mean"])
     assert hparams["init_weights"] is None
