@@ -89,3 +89,21 @@ def tiny_recordings(tmp_path) -> Path:
     for r in range(6):
         write_tiny_recording(root / f"rec_{r:02d}", periodic_labels(80, offset=r), seed=r)
     return root
+
+
+@pytest.fixture(scope="session")
+def _tiny_world_home(tmp_path_factory):
+    from tests.world.helpers import TINY_WORLD
+
+    home = tmp_path_factory.mktemp("world_home")
+    root = home / "worlds" / f"synth-{TINY_WORLD.cache_key()}"
+    TINY_WORLD.generate(root, progress=False, workers=1)
+    return home
+
+
+@pytest.fixture
+def world_home(_tiny_world_home, monkeypatch):
+    """A TTCZOO_HOME holding ``tests.world.helpers.TINY_WORLD``'s recordings, generated once a
+    session (tests must not write to it)."""
+    monkeypatch.setenv("TTCZOO_HOME", str(_tiny_world_home))
+    return _tiny_world_home

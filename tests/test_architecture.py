@@ -24,6 +24,7 @@ ALLOWED = {
     "convert": {"models", "registry", "task"},
     "zoo": {"models", "registry", "task", "cache"},  # models: lazily, when a file is loaded
     "module": {"models", "metrics", "registry", "task"},
+    "baselines": {"data", "metrics", "task", "cache"},
     "publish": {
         "__init__",
         "module",

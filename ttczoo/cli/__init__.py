@@ -16,6 +16,7 @@ TRAINING_COMMANDS = ("fit", "validate", "test", "predict")
 # Non-training subcommands: name -> module with main(argv).
 TOOL_COMMANDS = {
     "data": "ttczoo.cli.data",
+    "baseline": "ttczoo.cli.baseline",
     "convert": "ttczoo.cli.convert",
     "annotate": "ttczoo.cli.annotate",
     "zoo": "ttczoo.cli.zoo",
@@ -36,6 +37,7 @@ training (LightningCLI, --config configs/X.yaml):
    python -m ttczoo test --config zoo:resnet8_concat6.synth --data.source Benchmark)
 tools:
   data       splits, windows and the target histogram of a config's data
+  baseline   the paper's baselines (constant, tracking + constant velocity) on a config's data
   annotate   raw .mat recordings + person boxes (or a detector) + LIDAR -> ttczoo recordings
   convert    turn published weights (the paper's VGG, DroNet) into ttczoo weights files
   zoo        published checkpoints by name: list, show, config, get, verify, add, import, table"""

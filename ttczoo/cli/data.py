@@ -92,10 +92,10 @@ def _data_overrides(args: list[str]) -> list[str]:
     return kept
 
 
-def main(argv: list[str] | None = None) -> None:
-    cli = argparse.ArgumentParser(
-        prog="python -m ttczoo data", description=__doc__.split("\n\n")[1], add_help=False
-    )
+def datamodule_from_args(argv: list[str], prog: str = "python -m ttczoo data"):
+    """The data module a training command line describes (its configs, ``--data.*`` overrides
+    and the model's frames and horizon), prepared; None after printing ``--help``."""
+    cli = argparse.ArgumentParser(prog=prog, add_help=False)
     cli.add_argument("-h", "--help", action="store_true")
     cli.add_argument(
         "-c", "--config", action="append", default=[], help="YAML config(s) or zoo:NAME, as for fit"
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
         cli.print_help()
         print("\nand the data options, as for fit:")
         _parser().print_help()
-        return
+        return None
     # Each config's data section goes in as a config of its own, in order, so a later one
     # replaces a source (class_path) or overrides values as in fit; the model's frames and
     # horizon follow into the data, as the training CLI links them.
@@ -127,4 +127,12 @@ def main(argv: list[str] | None = None) -> None:
     namespace = parser.parse_args([*given, *_data_overrides(rest)])
     data = parser.instantiate(namespace).data
     data.prepare_data()
-    print(describe(data))
+    return data
+
+
+def main(argv: list[str] | None = None) -> None:
+    if argv and any(a in ("-h", "--help") for a in argv):
+        print(f"usage: python -m ttczoo data [--config C ...] [--data.* ...]\n\n{__doc__}")
+    data = datamodule_from_args(list(argv or []))
+    if data is not None:
+        print(describe(data))

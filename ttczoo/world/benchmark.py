@@ -146,6 +146,10 @@ class Benchmark(ClipSource):
     def recording_names(self) -> list[str]:
         return self.world.recording_names()
 
+    def recordings(self):
+        """The world's recordings (for methods that read their ground truth)."""
+        return self.world.recordings()
+
     def unlabelled(self) -> list[str]:
         return self.world.unlabelled()
 

@@ -1,0 +1,48 @@
+"""``python -m ttczoo baseline`` (ttczoo/cli/baseline.py): the methods table on a config's data."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.data.helpers import write_h5
+from tests.world.helpers import TINY_WORLD
+from ttczoo.cli import main
+
+
+@pytest.fixture
+def world_home(tmp_path_factory, monkeypatch):
+    home = tmp_path_factory.mktemp("home")
+    TINY_WORLD.generate(
+        home / "worlds" / f"synth-{TINY_WORLD.cache_key()}", progress=False, workers=1
+    )
+    monkeypatch.setenv("TTCZOO_HOME", str(home))
+    return home
+
+
+def _world_args() -> list[str]:
+    args = ["--data.source", "SyntheticWorld"]
+    for key, value in TINY_WORLD.params().items():
+        if key in ("seed", "num_recordings", "duration_s", "image_size"):
+            args += [f"--data.source.{key}", str(value)]
+    return args
+
+
+def test_every_method_is_a_row_beside_the_constant_baseline(world_home, capsys):
+    main(["baseline", *_world_args(), "--model.num_frames", "3"])
+    out = capsys.readouterr().out
+    assert "3 frames a window" in out
+    rows = {line.split()[0]: line.split() for line in out.splitlines()[3:]}
+    assert set(rows) == {"constant", "cv-box", "cv-lidar", "cv-oracle"}
+    assert rows["constant"][5] == "1.00"  # the ratio to itself
+    assert len({r[1] for r in rows.values()}) == 1  # the same windows for every method
+
+
+def test_a_chosen_method_and_its_errors(world_home, tmp_path, capsys):
+    main(["baseline", *_world_args(), "--methods", "cv-box"])
+    assert [line.split()[0] for line in capsys.readouterr().out.splitlines()[3:]] == ["cv-box"]
+    with pytest.raises(SystemExit, match="unknown method.*cv-magic"):
+        main(["baseline", *_world_args(), "--methods", "cv-magic"])
+    path = write_h5(tmp_path / "w.h5")
+    source = ["--data.source", "H5Windows", "--data.source.files", f"{{test: {path}}}"]
+    with pytest.raises(SystemExit, match="needs recordings with person boxes"):
+        main(["baseline", *source, "--methods", "cv-lidar", "--model.num_frames", "2"])
