@@ -85,7 +85,11 @@ def periodic_labels(num_frames: int, period: int = 40, positive: int = 5, offset
 @pytest.fixture
 def tiny_recordings(tmp_path) -> Path:
     """Six tiny stereo recordings of 80 frames with periodic near collisions."""
-    root = tmp_path / "recordings"
+    return write_tiny_recordings(tmp_path / "recordings")
+
+
+def write_tiny_recordings(root: Path) -> Path:
+    """The ``tiny_recordings`` fixture's recordings, written into ``root`` (for wider scopes)."""
     for r in range(6):
         write_tiny_recording(root / f"rec_{r:02d}", periodic_labels(80, offset=r), seed=r)
     return root

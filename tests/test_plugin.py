@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from tests.conftest import periodic_labels, write_tiny_recording
+from tests.conftest import write_tiny_recordings
 from ttczoo import registry
 from ttczoo.cli import main
 from ttczoo.models import BACKBONES
@@ -119,12 +119,6 @@ def _check_checkpoint(ckpt_dir: Path) -> None:
     assert keys["net.backbone.layers.2.weight"].shape == (8, 4, 3, 3)  # width 8 from the CLI
 
 
-def _tiny_recordings(root: Path) -> Path:
-    for r in range(6):
-        write_tiny_recording(root / f"rec_{r:02d}", periodic_labels(80, offset=r), seed=r)
-    return root
-
-
 def test_the_example_declares_the_entry_point_the_test_installs():
     tomllib = pytest.importorskip("tomllib")
     project = tomllib.loads((PLUGIN_SOURCE / "pyproject.toml").read_text())["project"]
@@ -211,7 +205,7 @@ def test_the_zoo_weights_source_comes_in_through_the_entry_point(tmp_path):
 @pytest.mark.slow
 def test_plugin_backbone_trains_through_python_m_ttczoo_in_a_fresh_interpreter(tmp_path):
     """What a user runs after ``pip install``: the entry point found at startup, no resets."""
-    recordings = _tiny_recordings(tmp_path / "recordings")
+    recordings = write_tiny_recordings(tmp_path / "recordings")
     ckpt_dir = tmp_path / "checkpoints"
     site = _site(tmp_path, with_entry_point=True)
     done = _python(["-m", "ttczoo", *_fit_tinynet(recordings, ckpt_dir)], cwd=tmp_path, site=site)

@@ -28,6 +28,7 @@ import ttczoo
 from ttczoo.task import FPS
 from ttczoo.zoo.core import (
     ARCHITECTURE_KEYS,
+    architecture_of,
     build_model,
     cached_file,
     info,
@@ -197,7 +198,7 @@ def evaluate_entry(
 
     manifest = manifest if isinstance(manifest, Manifest) else Manifest(manifest)
     m = manifest.model
-    module = TTCModule(**{k: m[k] for k in ARCHITECTURE_KEYS}, target_mean=float(m["target_mean"]))
+    module = TTCModule(**architecture_of(m), target_mean=float(m["target_mean"]))
     load_into(module.net, load_state(Path(weights), manifest.name), manifest, Path(weights))
     trainer = L.Trainer(
         accelerator="auto",
@@ -293,16 +294,7 @@ def add_checkpoint(
         raise ZooError(
             f"{manifest_path} exists; pass overwrite=True (--overwrite true) to replace it"
         )
-    net = create_model(
-        hp["backbone"],
-        hp["fuser"],
-        hp["head"],
-        num_frames=int(hp["num_frames"]),
-        backbone_args=hp.get("backbone_args"),
-        fuser_args=hp.get("fuser_args"),
-        head_args=hp.get("head_args"),
-        horizon_s=float(hp["horizon_s"]),
-    )
+    net = create_model(**architecture_of(hp))
     try:
         net.load_weights(ckpt["state_dict"])
     except ValueError as e:

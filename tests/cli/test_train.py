@@ -20,8 +20,7 @@ import yaml
 from tests.conftest import (
     QUIET_TRAINER_ARGS,
     TINY_MODEL_ARGS,
-    periodic_labels,
-    write_tiny_recording,
+    write_tiny_recordings,
 )
 from ttczoo.cli import main
 from ttczoo.cli.train import run_training
@@ -49,17 +48,11 @@ def _source(recordings: Path) -> list[str]:
     return ["--data.source", "Recordings", "--data.source.path", str(recordings)]
 
 
-def _tiny_recordings(root: Path) -> Path:
-    for r in range(6):
-        write_tiny_recording(root / f"rec_{r:02d}", periodic_labels(80, offset=r), seed=r)
-    return root
-
-
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     """``fit`` once with the default loggers, 3 frames and a 5 s horizon, testing after fit."""
     root = tmp_path_factory.mktemp("cli_run")
-    recordings = _tiny_recordings(root / "recordings")
+    recordings = write_tiny_recordings(root / "recordings")
     out = io.StringIO()
     with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(out):
         mp.chdir(root)

@@ -25,6 +25,7 @@ from ttczoo.cli import DEFAULT_SOURCE, MODEL_TO_DATA
 from ttczoo.data.datamodule import ClipDataModule
 from ttczoo.models import create_model
 from ttczoo.module import TTCModule
+from ttczoo.zoo.core import architecture_of
 
 __all__ = ["TTCCLI", "check_model", "check_source", "expand_zoo_configs", "run_training"]
 
@@ -99,19 +100,11 @@ def check_model(model_config) -> None:
     parts refuse sizes they cannot take, and ``init_weights`` / ``pretrained`` files are read and
     matched key by key against the architecture.
     """
+    config = model_config.as_dict() if hasattr(model_config, "as_dict") else dict(model_config)
     with torch.device("meta"):
-        net = create_model(
-            model_config["backbone"],
-            model_config["fuser"],
-            model_config["head"],
-            num_frames=model_config["num_frames"],
-            backbone_args=dict(model_config.get("backbone_args") or {}),
-            fuser_args=dict(model_config.get("fuser_args") or {}),
-            head_args=dict(model_config.get("head_args") or {}),
-            horizon_s=model_config["horizon_s"],
-        )
-        if model_config.get("init_weights"):
-            net.load_weights(model_config["init_weights"])
+        net = create_model(**architecture_of(config))
+        if config.get("init_weights"):
+            net.load_weights(config["init_weights"])
 
 
 def check_source(source_config) -> None:

@@ -31,6 +31,7 @@ if TYPE_CHECKING:  # torch is imported when a file is loaded, so listing the zoo
 
 __all__ = [
     "ARCHITECTURE_KEYS",
+    "architecture_of",
     "IMPORTED",
     "build_model",
     "cached_file",
@@ -62,7 +63,12 @@ ARCHITECTURE_KEYS = (
     "num_frames",
     "horizon_s",
 )
-_NAMES = ("backbone", "fuser", "head")
+
+
+def architecture_of(config: dict) -> dict:
+    """The architecture keywords (``create_model``'s, under the same names) a config holds."""
+    return {k: config[k] for k in ARCHITECTURE_KEYS if k in config}
+
 
 #: Side file of an imported entry: the hash recorded when the user converted their copy.
 IMPORTED = "imported.json"
@@ -321,8 +327,7 @@ def entry_config(name: str | Manifest) -> dict:
             f"model.backbone_args: {{pretrained: zoo:{manifest.name}}}"
         )
     m = manifest.model
-    model = {key: m[key] for key in ARCHITECTURE_KEYS if key in m}
-    return {"model": {**model, "init_weights": f"zoo:{manifest.name}"}}
+    return {"model": {**architecture_of(m), "init_weights": f"zoo:{manifest.name}"}}
 
 
 def entry_config_yaml(name: str | Manifest) -> str:
@@ -340,10 +345,7 @@ def build_model(manifest: Manifest) -> nn.Module:
     m = manifest.model
     try:
         if manifest.kind == "ttcnet":
-            args = {k: m[k] for k in ARCHITECTURE_KEYS if k in m and k not in _NAMES}
-            return create_model(
-                m["backbone"], m["fuser"], m["head"], target_mean=m["target_mean"], **args
-            )
+            return create_model(target_mean=m["target_mean"], **architecture_of(m))
         if manifest.kind == "backbone":
             return BACKBONES.build(m["backbone"], **(m.get("backbone_args") or {}))
         return DroNet(**(m.get("backbone_args") or {}))

@@ -365,21 +365,13 @@ def read_manifest(path: Path | str) -> Manifest:
 def _fill_from_model(data: dict[str, Any], path: Path) -> None:
     """Parameters and the input spec of a migrated entry, from its architecture."""
     from ttczoo.models import create_model
+    from ttczoo.zoo.core import architecture_of
 
-    m = data["model"]
     try:
-        net = create_model(
-            m["backbone"],
-            m["fuser"],
-            m["head"],
-            num_frames=m["num_frames"],
-            backbone_args=m["backbone_args"],
-            fuser_args=m["fuser_args"],
-            head_args=m["head_args"],
-        )
+        net = create_model(**architecture_of(data["model"]))
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
         raise ZooError(f"manifest {path}: cannot build its architecture: {e}") from e
-    m.setdefault("parameters", sum(p.numel() for p in net.parameters()))
+    data["model"].setdefault("parameters", sum(p.numel() for p in net.parameters()))
     complete_input(data, net.input_spec)
 
 
