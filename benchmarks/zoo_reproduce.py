@@ -34,7 +34,7 @@ def _entries(names: list[str]) -> list:
     for name in names or ttczoo.zoo.list():
         m = ttczoo.zoo.info(name)
         bench = (m.metrics or {}).get("benchmark", "")
-        if m.kind == "ttcnet" and bench.split("@")[0] in BENCHMARKS and not m.needs_import:
+        if m.kind == "ttcnet" and bench in BENCHMARKS and not m.needs_import:
             out.append(m)
         elif names:
             raise SystemExit(f"{name}: not a shipped ttcnet entry with metrics on a benchmark")
@@ -91,7 +91,11 @@ def main() -> None:
         )
     if rows:
         print(f"largest difference {worst:.5f} s ({'within' if worst <= 1e-3 else 'OVER'} 0.001 s)")
-        _bootstrap(errors, args.bootstrap)
+        # Entries are compared window by window on their own benchmark only.
+        for bench in sorted({m.metrics["benchmark"] for m, _, _ in rows}):
+            group = {m.name: errors[m.name] for m, _, _ in rows if m.metrics["benchmark"] == bench}
+            print(f"\n{bench}:", end="")
+            _bootstrap(group, args.bootstrap)
         if worst > 1e-3:
             raise SystemExit(1)
 

@@ -28,6 +28,7 @@ ALLOWED = {
     "publish": {
         "__init__",
         "module",
+        "baselines",  # an entry's manifest states the tracking baselines beside its MAE
         "zoo",
         "convert",
         "world",

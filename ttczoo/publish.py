@@ -178,6 +178,30 @@ def _metrics(results: dict[str, Any], data_label: str, edges) -> dict[str, Any]:
     return out
 
 
+def _entry_module(manifest: Manifest, weights: Path):
+    """A TTCModule holding the net written at ``weights``, rebuilt as the manifest says."""
+    from ttczoo.module import TTCModule
+    from ttczoo.zoo.core import load_state
+
+    m = manifest.model
+    module = TTCModule(**architecture_of(m), target_mean=float(m["target_mean"]))
+    load_into(module.net, load_state(Path(weights), manifest.name), manifest, Path(weights))
+    return module
+
+
+def _trainer(progress: bool):
+    import lightning as L
+
+    return L.Trainer(
+        accelerator="auto",
+        devices=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=progress,
+        enable_model_summary=False,
+    )
+
+
 def evaluate_entry(
     manifest: Manifest | dict[str, Any],
     weights: Path,
@@ -191,28 +215,36 @@ def evaluate_entry(
         ``TTCModule.test_results``: ``model``, ``constant_baseline`` and, for heads with a
         variance, ``nll`` and ``coverage``.
     """
-    import lightning as L
-
-    from ttczoo.module import TTCModule
-    from ttczoo.zoo.core import load_state
-
     manifest = manifest if isinstance(manifest, Manifest) else Manifest(manifest)
-    m = manifest.model
-    module = TTCModule(**architecture_of(m), target_mean=float(m["target_mean"]))
-    load_into(module.net, load_state(Path(weights), manifest.name), manifest, Path(weights))
-    trainer = L.Trainer(
-        accelerator="auto",
-        devices=1,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=progress,
-        enable_model_summary=False,
-    )
-    trainer.test(module, datamodule=datamodule, verbose=False)
+    module = _entry_module(manifest, weights)
+    _trainer(progress).test(module, datamodule=datamodule, verbose=False)
     results = getattr(module, "test_results", None)
     if results is None:
         raise ZooError(f"zoo entry {manifest.name!r}: the test split has no windows with a target")
     return results
+
+
+def split_mae(
+    manifest: Manifest | dict[str, Any],
+    weights: Path,
+    datamodule,
+    split: str,
+    *,
+    progress: bool = True,
+) -> tuple[float, int] | None:
+    """MAE (s) and window count of the net at ``weights`` on ``split`` (its evaluation
+    windows, no augmentation); None when the split has no window with a target."""
+    manifest = manifest if isinstance(manifest, Manifest) else Manifest(manifest)
+    if not datamodule.split_names().get(split):
+        return None
+    datamodule.predict_split = split
+    outputs = _trainer(progress).predict(_entry_module(manifest, weights), datamodule=datamodule)
+    pred = torch.cat([o["ttc_s_pred"] for o in outputs])
+    target = torch.cat([o["ttc_s"] for o in outputs])
+    known = torch.isfinite(target)
+    if not known.any():
+        return None
+    return float((pred[known] - target[known]).abs().mean()), int(known.sum())
 
 
 def source_from_config(config: dict[str, Any]):
@@ -342,12 +374,52 @@ def add_checkpoint(
     try:
         results = evaluate_entry(data, staged, datamodule, progress=progress)
         data["metrics"] = _metrics(results, _data_label(source), edges)
+        data["metrics"].update(
+            _reference_metrics(data, staged, source, dm_args, datamodule, progress=progress)
+        )
         validate(data, manifest_path)
         staged.replace(weights)
     finally:
         staged.unlink(missing_ok=True)
     write_manifest(data, manifest_path)
     return read_manifest(manifest_path)
+
+
+def _reference_metrics(
+    data: dict, weights: Path, source, dm_args: dict, datamodule, *, progress: bool
+) -> dict[str, Any]:
+    """What a reader needs beside an entry's test MAE: its MAE on the training and validation
+    windows (overfitting), the tracking baselines on the same test windows, and, on a benchmark
+    with a held-out style, the MAE there."""
+    import dataclasses
+
+    from ttczoo.data.datamodule import ClipDataModule
+
+    out: dict[str, Any] = {}
+    for split in ("train", "val"):
+        got = split_mae(data, weights, ClipDataModule(source, **dm_args), split, progress=progress)
+        if got is not None:
+            out[f"{split}_mae_s"] = _round(got[0])
+            out[f"{split}_samples"] = got[1]
+    definition = getattr(source, "definition", None)
+    if definition is None:  # the baselines read a synthetic world's ground truth
+        return out
+    from ttczoo.baselines import METHODS
+    from ttczoo.baselines import evaluate as evaluate_baselines
+
+    base = evaluate_baselines(datamodule, methods=tuple(METHODS))
+    out["baselines"] = {name: _round(r["mae"]) for name, r in base.items()}
+    if definition.held_out is not None and not source.held_out:
+        held = ClipDataModule(dataclasses.replace(source, held_out=True), **dm_args)
+        results = evaluate_entry(data, weights, held, progress=progress)
+        model, const = results["model"], results["constant_baseline"]
+        out["held_out"] = {
+            "environments": list(definition.held_out.environments),
+            "samples": int(model["count"]),
+            "mae_s": _round(model["mae"]),
+            "baseline_mae_s": _round(const["mae"]),
+        }
+    return out
 
 
 def _is_voc_vgg(state: dict[str, Tensor]) -> bool:

@@ -36,7 +36,7 @@ model:
 data:
   source:               # fixed world and split (ttczoo/world/benchmark.py); test scores every window
     class_path: Benchmark
-    init_args: {name: ttc-synth}
+    init_args: {name: ttc-synth@1}
   batch_size: 32
   num_workers: 2
   flip_p: 0.5

@@ -33,7 +33,10 @@ from ttczoo.world.raw import (
 from ttczoo.world.synthetic import SyntheticWorld
 
 #: Small, with near collisions in every recording (asserted below); not picked for agreement.
-WORLD = SyntheticWorld(seed=3, num_recordings=4, duration_s=15.0, image_size=48)
+#: World version 2: one pinhole camera and people apart, so exact boxes must reproduce the labels
+#: (version 3's crowds overlap in their boxes and its lenses differ per recording: the rule's own
+#: disagreement, which benchmarks/annotation_agreement.py measures).
+WORLD = SyntheticWorld(seed=3, num_recordings=4, duration_s=15.0, image_size=48, version=2)
 
 #: (MATLAB version, recordings written): the first recording by default, all of them when slow.
 CASES = [

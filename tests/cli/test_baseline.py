@@ -22,7 +22,15 @@ def world_home(tmp_path_factory, monkeypatch):
 def _world_args() -> list[str]:
     args = ["--data.source", "SyntheticWorld"]
     for key, value in TINY_WORLD.params().items():
-        if key in ("seed", "num_recordings", "duration_s", "image_size"):
+        if key in (
+            "seed",
+            "num_recordings",
+            "duration_s",
+            "image_size",
+            "encounter_rate_hz",
+            "lateral_offset_m",
+            "react_p",
+        ):
             args += [f"--data.source.{key}", str(value)]
     return args
 
@@ -46,3 +54,30 @@ def test_a_chosen_method_and_its_errors(world_home, tmp_path, capsys):
     source = ["--data.source", "H5Windows", "--data.source.files", f"{{test: {path}}}"]
     with pytest.raises(SystemExit, match="needs recordings with person boxes"):
         main(["baseline", *source, "--methods", "cv-lidar", "--model.num_frames", "2"])
+
+
+def test_zoo_entries_are_rows_on_the_same_windows(world_home, tmp_path, monkeypatch, capsys):
+    from tests.zoo.helpers import write_tiny_entry
+
+    zoo = tmp_path / "zoo"
+    zoo.mkdir()
+    write_tiny_entry(zoo)  # a tiny 2-frame TTCNet (random weights): a row like any method
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", str(zoo))
+    args = [*_world_args(), "--model.num_frames", "2", "--methods", "constant"]
+    main(["baseline", *args, "--models", "resnet8_concat2.tiny"])
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[3:]}
+    assert set(rows) == {"constant", "resnet8_concat2.tiny"}
+    assert rows["constant"][1] == rows["resnet8_concat2.tiny"][1]  # the same windows
+    with pytest.raises(SystemExit, match="reads 2 frames, the table's windows have 3"):
+        main(
+            [
+                "baseline",
+                *_world_args(),
+                "--model.num_frames",
+                "3",
+                "--models",
+                "resnet8_concat2.tiny",
+            ]
+        )
+    with pytest.raises(SystemExit, match="needs --data.source Benchmark"):
+        main(["baseline", *args, "--models", "benchmark"])

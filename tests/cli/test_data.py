@@ -140,11 +140,15 @@ def test_the_histogram_covers_the_horizon(recordings, capsys):
         ]
 
 
+#: A busy, careless crowd: near collisions in every few seconds.
+BUSY = {"encounter_rate_hz": 2.0, "lateral_offset_m": (0.0, 1.0), "react_p": 0.2}
+
+
 @pytest.fixture
 def tiny_world(tmp_path, monkeypatch):
     """A tiny world, generated in this test's TTCZOO_HOME (serially: no worker processes)."""
     monkeypatch.setenv("TTCZOO_HOME", str(tmp_path / "home"))
-    world = SyntheticWorld(num_recordings=4, duration_s=3.0, image_size=16)
+    world = SyntheticWorld(num_recordings=4, duration_s=3.0, image_size=16, **BUSY)
     world.generate(progress=False, workers=1)
     return world
 
@@ -158,6 +162,12 @@ def test_the_default_source_is_the_synthetic_world(tiny_world, capsys):
             "3.0",
             "--data.source.image_size",
             "16",
+            "--data.source.encounter_rate_hz",
+            "2.0",
+            "--data.source.lateral_offset_m",
+            "[0.0, 1.0]",
+            "--data.source.react_p",
+            "0.2",
         ]
     )
     out = capsys.readouterr().out
@@ -167,7 +177,7 @@ def test_the_default_source_is_the_synthetic_world(tiny_world, capsys):
 def test_a_benchmark_fixes_the_split_and_scores_every_test_window(tiny_world, monkeypatch, capsys):
     split = dataclasses.replace(tiny_world, val_fraction=0.25, test_fraction=0.25)
     bench = DataBenchmark("tiny-synth", 1, split, WORLD_VERSION)
-    monkeypatch.setitem(BENCHMARKS, bench.name, bench)
+    monkeypatch.setitem(BENCHMARKS, bench.label, bench)
     args = ["--data.source", "Benchmark", "--data.source.name", "tiny-synth"]
     main([*args, "--data.eval_window_step", "3", "--model.num_frames", "2"])
     table = rows(capsys.readouterr().out)

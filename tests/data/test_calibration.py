@@ -160,3 +160,44 @@ def test_a_misspelt_key_is_refused_not_defaulted(tmp_path):
     path.write_text(json.dumps(data))
     with pytest.raises(CalibrationError, match=r"'extrinsic_fom' \(did you mean 'extrinsic_form'"):
         Calibration.from_file(path)
+
+
+def test_lens_distortion_projects_like_opencv_and_round_trips(tmp_path):
+    import cv2
+
+    pinhole = PRESETS["rig2"]
+    lens = (-0.05, 0.01, 0.0, 0.0, 0.0)
+    calib = Calibration(pinhole.K, pinhole.extrinsic, pinhole.image_size, "lens", lens)
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(2, 8, 50), rng.uniform(-2, 2, 50), rng.uniform(-0.5, 0.5, 50)]
+    uv, _ = calib.project(pts)
+    cam = pts @ pinhole.extrinsic[:, :3].T + pinhole.extrinsic[:, 3]
+    front = cam[:, 2] > 0
+    want, _ = cv2.projectPoints(cam[front], np.zeros(3), np.zeros(3), pinhole.K, np.array(lens))
+    np.testing.assert_allclose(uv[front], want[:, 0], atol=1e-6)
+    assert np.abs(uv[front] - pinhole.project(pts)[0][front]).max() > 1.0  # the lens matters
+    path = tmp_path / "lens.json"
+    calib.save(path)
+    assert json.loads(path.read_text())["distortion"] == list(lens)
+    back = Calibration.from_file(path)
+    assert back.distortion == lens
+    assert back.scaled(672, 399).distortion == lens  # normalised coordinates: size-free
+    assert "distortion" not in pinhole.to_dict()  # a pinhole file stays as it was
+
+
+@pytest.mark.parametrize("bad", [(0.1, 0.2, 0.3), ("a", 0, 0, 0), (float("nan"), 0, 0, 0)])
+def test_bad_distortion_is_refused(bad):
+    pinhole = PRESETS["rig2"]
+    with pytest.raises(CalibrationError, match="distortion"):
+        Calibration(pinhole.K, pinhole.extrinsic, pinhole.image_size, "bad", bad)
+
+
+def test_points_far_off_the_axis_do_not_fold_into_a_distorted_image():
+    K = np.array([[54.75, 0, 55.5], [0, 54.75, 55.5], [0, 0, 1.0]])
+    calib = Calibration(K, np.eye(3, 4), (112, 112), "barrel", (-0.06, 0, 0, 0, 0))
+    # 74 and 76 degrees off the axis (a wall beside the robot): the raw polynomial puts them
+    # inside the 112 px image; they are not in the camera's view.
+    pts = np.array([[3.5, 0.0, 1.0], [3.9, 0.0, 1.0], [0.3, 0.1, 1.0]])
+    uv, visible = calib.project(pts)
+    assert visible.tolist() == [False, False, True]
+    assert np.isnan(uv[:2]).all()

@@ -35,3 +35,49 @@ def test_no_flip_is_no_transform_and_a_probability_is_checked():
     for bad in (-0.1, 1.5):
         with pytest.raises(ValueError, match=r"flip_p must be in \[0, 1\]"):
             train_transform(bad)
+
+
+def _still_clip(frames: int = 4, size: int = 16) -> torch.Tensor:
+    frame = torch.randint(
+        0, 256, (1, 3, size, size), dtype=torch.uint8, generator=torch.Generator().manual_seed(0)
+    )
+    return frame.repeat(frames, 1, 1, 1)
+
+
+def test_colour_jitter_and_crops_are_drawn_once_per_clip():
+    torch.manual_seed(0)
+    still = _still_clip()
+    aug = train_transform(0.0, colour_jitter=0.4, crop_scale=0.5)
+    changed = 0
+    for _ in range(10):
+        out = aug(still)
+        assert out.shape == still.shape and out.dtype == torch.uint8
+        assert all(torch.equal(out[0], f) for f in out[1:])  # every frame alike
+        changed += not torch.equal(out, still)
+    assert changed >= 8
+
+
+def test_frame_jitter_repeats_an_inner_frame_and_keeps_the_last():
+    torch.manual_seed(0)
+    clip = torch.arange(6, dtype=torch.uint8).view(6, 1, 1, 1).expand(6, 3, 2, 2).contiguous()
+    aug = train_transform(0.0, frame_jitter_p=1.0)
+    for _ in range(20):
+        out = aug(clip)[:, 0, 0, 0]
+        assert out[-1] == 5 and out[0] == 0
+        diff = (out != clip[:, 0, 0, 0]).nonzero().flatten().tolist()
+        assert len(diff) == 1 and 0 < diff[0] < 5
+        k = diff[0]
+        assert out[k] in (k - 1, k + 1)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"colour_jitter": 1.5}, "colour_jitter"),
+        ({"crop_scale": 0.0}, "crop_scale"),
+        ({"frame_jitter_p": -0.1}, "frame_jitter_p"),
+    ],
+)
+def test_bad_augmentation_values_are_refused(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        train_transform(0.5, **kwargs)

@@ -17,7 +17,7 @@ def _runs(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize("horizon_s", [3.0, 6.0])
 def test_near_collisions_come_a_horizon_apart_and_a_horizon_after_the_start(horizon_s):
-    world = SyntheticWorld(seed=1, image_size=16, duration_s=15.0, horizon_s=horizon_s)
+    world = SyntheticWorld(seed=1, image_size=16, duration_s=15.0, horizon_s=horizon_s, version=2)
     onsets = 0
     for index in range(8):
         sim = world.simulate(index)
@@ -31,7 +31,7 @@ def test_near_collisions_come_a_horizon_apart_and_a_horizon_after_the_start(hori
 
 
 def test_only_people_planned_near_trigger_a_label():
-    world = SyntheticWorld(seed=2, image_size=16, duration_s=15.0)
+    world = SyntheticWorld(seed=2, image_size=16, duration_s=15.0, version=2)
     for index in range(6):
         sim = world.simulate(index)
         near = np.array([p.near for p in sim.people], dtype=bool)

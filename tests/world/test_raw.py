@@ -72,12 +72,20 @@ def test_raw_options_and_their_checks(tmp_path):
 
 
 def test_lidar_points_on_people_project_into_their_boxes():
-    world = SyntheticWorld(seed=0, num_recordings=4, duration_s=8.0, image_size=48)
+    # The LIDAR sways with the camera (one rigid rig); the calibration has no lens distortion.
+    world = SyntheticWorld(
+        seed=0, num_recordings=4, duration_s=8.0, image_size=48, lens_distortion=0.0
+    )
     calib = world_calibration(48, "rig1")
     checked = 0
     for index in range(world.num_recordings):
         sim = world.simulate(index)
         close = sim.in_view & (sim.distances < 2.0) & (sim.visibility > 0.9)
+        # A box that overlaps another person's holds their points too (crowds, groups).
+        for k, p in zip(*np.nonzero(close)):
+            b, others = sim.boxes[k, p], np.delete(sim.boxes[k], p, 0)
+            overlap = (others[:, 0] < b[2]) & (others[:, 2] > b[0]) & (others[:, 1] < b[3])
+            close[k, p] = not (overlap & (others[:, 3] > b[1])).any()
         frames = np.flatnonzero(close.any(1))[:3]
         clouds = scan_frames(  # only the frames checked: a scan depends on its time alone
             Lidar(range_noise_m=0.0),
@@ -88,6 +96,8 @@ def test_lidar_points_on_people_project_into_their_boxes():
             sim.times_s[frames],
             sim.ego_z_m[frames],
             np.random.default_rng(0),
+            rotations=None if sim.rotations is None else sim.rotations[frames],
+            obstacles=sim.obstacles,
         )
         for k, cloud in zip(frames, clouds):
             p = int(np.flatnonzero(close[k])[0])
@@ -95,8 +105,12 @@ def test_lidar_points_on_people_project_into_their_boxes():
             x1, y1, x2, y2 = sim.boxes[k, p]
             inside = mask & (uv[:, 0] >= x1) & (uv[:, 0] <= x2) & (uv[:, 1] >= y1)
             inside &= uv[:, 1] <= y2
-            med = np.median(np.hypot(cloud[inside, 0], cloud[inside, 1]))
-            assert abs(med - sim.distances[k, p]) < 0.25, (index, k, med, sim.distances[k, p])
+            if inside.sum() < 5:  # a thin person far off to the side, between the beams
+                continue
+            # The nearest points in the box are on the person (a person seen from the side, arms
+            # and legs apart, leaves most of their box to the floor and walls behind).
+            near = np.percentile(np.hypot(cloud[inside, 0], cloud[inside, 1]), 10)
+            assert abs(near - sim.distances[k, p]) < 0.25, (index, k, near, sim.distances[k, p])
             checked += 1
     assert checked >= 3
 
@@ -163,3 +177,21 @@ def test_a_rerun_removes_what_a_killed_write_left(tmp_path):
     write_world_raw(TINY, out, version="7.3", progress=False)
     assert (out / "rec_0000.mat").is_file() and not stale.exists()
     assert (out / ".other.mat.0badf00d.tmp").exists()
+
+
+def test_a_version_3_export_carries_each_recordings_lens(tmp_path):
+    from ttczoo.data.calibration import Calibration
+    from ttczoo.world.raw import CALIBRATIONS
+
+    world = SyntheticWorld(seed=2, num_recordings=3, duration_s=1.0, image_size=16)
+    out = write_world_raw(world, tmp_path / "raw", num_recordings=3, progress=False)
+    for i in range(3):
+        sim = world.simulate(i)
+        path = out / CALIBRATIONS / f"rec_{i:04d}.json"
+        if sim.lens_k1 == 0:
+            assert not path.exists()
+            continue
+        calib = Calibration.from_file(path)
+        assert calib.distortion == (sim.lens_k1, 0.0, 0.0, 0.0, 0.0)
+        np.testing.assert_allclose(calib.K, world_calibration(16).K)
+    assert any((out / CALIBRATIONS).glob("*.json"))

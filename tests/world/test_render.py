@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from ttczoo.world import SyntheticWorld
 from ttczoo.world.render import HallwayRenderer
@@ -19,8 +20,25 @@ def _frames(world: SyntheticWorld, sim, count: int) -> np.ndarray:
     return np.stack(frames)
 
 
-def test_ego_motion_moves_the_background_without_people():
-    world = SyntheticWorld(seed=7, max_people=0, image_size=48, duration_s=2.0)
+@pytest.mark.parametrize(
+    "world",
+    [
+        SyntheticWorld(seed=7, max_people=0, image_size=48, duration_s=2.0, version=2),
+        # version 3 with a steady camera and no imaging effects: only the platform moves
+        SyntheticWorld(
+            seed=7,
+            max_people=0,
+            image_size=48,
+            duration_s=2.0,
+            imaging=False,
+            heading_weave_deg=0.0,
+            floor_jitter_deg=0.0,
+            obstacle_p=0.0,
+        ),
+    ],
+    ids=["v2", "v3"],
+)
+def test_ego_motion_moves_the_background_without_people(world):
     sim = world.simulate(0)
     assert len(sim.people) == 0 and sim.near_collision.sum() == 0
     quiet = dataclasses.replace(sim, hallway=dataclasses.replace(sim.hallway, noise_std=0.0))

@@ -169,11 +169,46 @@ def test_the_split_is_not_part_of_the_world():
         ({"duration_s": 0.0}, "duration_s, fps and horizon_s must be positive"),
         ({"walking_speed_mps": (1.0, 0.5)}, "walking_speed_mps must be a range"),
         ({"hallway_width_m": (1.5, 3.0)}, "hallway_width_m must start at 2 m"),
+        ({"version": 1}, "version must be one of 2, 3, got 1"),
+        ({"version": 2, "react_p": 0.1, "imaging": False}, "react_p, imaging are knobs of world"),
+        (
+            {"environments": ("corridor", "moon")},
+            r"environments must be .*got \['corridor', 'moon'\]",
+        ),
+        ({"environments": ()}, "environments must be a non-empty choice"),
+        ({"stop_p": 1.5}, r"stop_p must be a probability in \[0, 1\]"),
+        ({"encounter_rate_hz": -1.0}, "encounter_rate_hz must be >= 0"),
+        ({"lens_distortion": 0.2}, "lens_distortion must be at most 0.07"),
+        ({"lateral_offset_m": (1.0, 0.5)}, "lateral_offset_m must be a range"),
     ],
 )
 def test_bad_fields_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         SyntheticWorld(**kwargs)
+
+
+def test_version_2_keeps_its_parameters_and_cache_key():
+    """Version 2's knobs and key are what they were before version 3 existed."""
+    old = SyntheticWorld(version=2)
+    assert old.cache_key() == "a06062e44769"  # the default world of ttczoo before version 3
+    assert "react_p" not in old.params() and "version" not in old.params()
+    new = SyntheticWorld()
+    assert new.version == 3 and new.params()["version"] == 3
+    assert new.cache_key() != SyntheticWorld(react_p=0.1).cache_key()
+
+
+def test_a_version_3_recording_says_how_it_was_made():
+    world = SyntheticWorld(seed=4, image_size=32, duration_s=6.0, environments=("open_hall",))
+    sim = world.simulate(1)
+    summary = sim.summary()
+    assert summary["environment"] == "open_hall" and sim.hallway.environment == "open_hall"
+    assert set(summary["camera_sway_deg"]) == {"yaw", "pitch", "roll"}
+    assert summary["imaging"] is not None and summary["lens_k1"] <= 0
+    assert sim.ground_truth()["camera_rotation"].shape == (sim.num_frames, 3, 3)
+    frames = np.stack(list(world.render(sim)))
+    assert frames.shape == (sim.num_frames, 32, 32, 3) and frames.dtype == np.uint8
+    again = np.stack(list(world.render(world.simulate(1))))
+    np.testing.assert_array_equal(frames, again)  # deterministic, imaging noise included
 
 
 # ------------------------------------------------------------------------ the world as a source

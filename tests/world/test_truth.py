@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -16,8 +17,42 @@ from ttczoo.world.truth import (
 )
 
 
-def test_labels_follow_the_rule():
-    world = SyntheticWorld(seed=1, image_size=32, duration_s=20.0)
+def _in_view(sim) -> np.ndarray:
+    """The in-view rule, recomputed: the axis at camera height ahead and inside the image."""
+    x, z = sim.positions[..., 0], sim.positions[..., 2]
+    axis = np.stack([x, np.zeros_like(x), z], -1).astype(np.float64) @ sim.camera.rotation
+    size, f = sim.image_size, sim.camera.focal_px
+    if sim.rotations is None:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = size / 2 + f * axis[..., 0] / axis[..., 2]
+        return (z > 0) & (axis[..., 2] > 0) & (u >= 0) & (u < size)
+    # Version 3: into the swayed camera, then OpenCV's own projection with the lens's k1.
+    swayed = np.einsum("fpi,fij->fpj", axis, sim.rotations)
+    K = np.array([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1.0]])
+    dist = np.array([sim.lens_k1, 0, 0, 0, 0])
+    pts = (swayed * [1, -1, 1]).reshape(-1, 3)  # OpenCV axes: y down
+    ahead = np.nan_to_num(pts[:, 2], nan=-1) > 0
+    u = np.full(len(pts), np.nan)
+    uv, _ = cv2.projectPoints(np.nan_to_num(pts[ahead]), np.zeros(3), np.zeros(3), K, dist)
+    u[ahead] = uv[:, 0, 0]
+    u = u.reshape(z.shape)
+    # Beyond r^2 = -1/(3 k1) OpenCV's one-term barrel folds points back into the image; the
+    # world's lens keeps them outside (they are more than 60 degrees off the axis).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r2 = (swayed[..., 0] ** 2 + swayed[..., 1] ** 2) / swayed[..., 2] ** 2
+    folded = (r2 > -1 / (3 * sim.lens_k1)) if sim.lens_k1 < 0 else np.zeros_like(r2, bool)
+    return (z > 0) & (swayed[..., 2] > 0) & (u >= 0) & (u < size) & ~folded
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_labels_follow_the_rule(version):
+    world = SyntheticWorld(
+        seed=1,
+        image_size=32,
+        duration_s=20.0,
+        version=version,
+        max_people=5 if version == 2 else 20,
+    )
     for index in range(4):
         sim = world.simulate(index)
         x, z = sim.positions[..., 0], sim.positions[..., 2]
@@ -29,10 +64,7 @@ def test_labels_follow_the_rule():
         gap = axis_m[seen] - sim.distances[seen]
         assert (gap > 0).all() and (gap <= half_width + 1e-4).all()
         # In view: the axis at camera height is ahead and projects inside the image.
-        axis = np.stack([x, np.zeros_like(x), z], -1).astype(np.float64) @ sim.camera.rotation
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = sim.image_size / 2 + sim.camera.focal_px * axis[..., 0] / axis[..., 2]
-            in_view = (z > 0) & (axis[..., 2] > 0) & (u >= 0) & (u < sim.image_size)
+        in_view = _in_view(sim) & seen
         np.testing.assert_array_equal(sim.in_view, in_view)
         close = in_view & (sim.distances < NEAR_COLLISION_M)
         np.testing.assert_array_equal(sim.near_collision, close.any(1).astype(np.uint8))

@@ -228,8 +228,17 @@ def torchvision_vgg16_state(classes: int, seed: int = 1) -> dict[str, torch.Tens
 
 #: Quiet CPU training: no progress bar, summary or logger.
 QUIET = [*QUIET_TRAINER_ARGS, "--trainer.logger", "false"]
-#: The tiny world a run can train on: six 4 s recordings of 16 px, generated in a few seconds.
-TINY_WORLD = {"seed": 7, "num_recordings": 6, "duration_s": 4.0, "image_size": 16, "max_people": 2}
+#: The tiny world a run can train on: six 4 s recordings of 16 px, generated in a few seconds,
+#: with a busy, careless crowd so that every few seconds hold near collisions.
+TINY_WORLD = {
+    "seed": 7,
+    "num_recordings": 6,
+    "duration_s": 4.0,
+    "image_size": 16,
+    "encounter_rate_hz": 2.0,
+    "lateral_offset_m": [0.0, 1.0],
+    "react_p": 0.2,
+}
 
 
 def fit_args(data: list[str], workdir: Path, head: str = "regression") -> list[str]:

@@ -2,12 +2,15 @@
 
     python -m ttczoo baseline --config configs/quickstart.yaml [--methods constant,cv-box]
     python -m ttczoo baseline --data.source Benchmark          # ttc-synth's test split
+    python -m ttczoo baseline --data.source Benchmark --models benchmark   # + its zoo entries
 
 The data comes as for ``fit`` and ``data`` (configs, ``--data.*`` overrides, ``--model.num_frames``
 and ``--model.horizon_s``); each method forecasts every window with a target of the split and is
 scored by MAE and MAE per horizon bucket. Methods: ``constant`` (the training mean),
 ``cv-oracle`` (the synthetic world's exact distances, people known), ``cv-lidar`` (boxes tracked
 by overlap, each box's LIDAR distance), ``cv-box`` (boxes tracked, distance from box height).
+``--models`` adds zoo entries as rows, scored on the same windows (``benchmark``: every entry
+whose manifest reports on the data's benchmark).
 """
 
 from __future__ import annotations
@@ -27,16 +30,58 @@ def format_methods_table(results: dict[str, dict[str, float]], edges, constant: 
     head = f"{'method':<12} {'windows':>7} {'MAE ± std (s)':>15} {'/ const':>7} " + " ".join(
         f"{label:>6}" for label in labels
     )
+    width = max([12, *map(len, results)])
+    head = f"{'method':<{width}}" + head[12:]
     lines = [head, "-" * len(head)]
     base = results.get(constant, {}).get("mae")
     for name, r in results.items():
         ratio = f"{r['mae'] / base:.2f}" if base else "-"
         buckets = " ".join(f"{r['mae_' + label]:>6.3f}" for label in labels)
         lines.append(
-            f"{name:<12} {int(r['count']):>7} {r['mae']:>7.3f} ± {r['std']:<5.3f} {ratio:>7} "
-            + buckets
+            f"{name:<{width}} {int(r['count']):>7} {r['mae']:>7.3f} ± {r['std']:<5.3f} "
+            f"{ratio:>7} " + buckets
         )
     return "\n".join(lines)
+
+
+def benchmark_entries(data) -> list[str]:
+    """Zoo entries (TTCNets) whose manifests report on the benchmark ``data`` reads."""
+    import ttczoo.zoo
+
+    definition = getattr(data.source, "definition", None)
+    if definition is None:
+        raise SystemExit("error: --models benchmark needs --data.source Benchmark")
+    names = []
+    for name in ttczoo.zoo.list():
+        m = ttczoo.zoo.info(name)
+        if m.kind == "ttcnet" and (m.metrics or {}).get("benchmark") == definition.label:
+            names.append(name)
+    return names
+
+
+def score_entry(name: str, data, split: str, edges) -> dict[str, float]:
+    """HorizonMAE of zoo entry ``name`` on ``split``'s windows (left camera, no augmentation)."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    import ttczoo.zoo
+    from ttczoo.data.dataset import ClipDataset
+    from ttczoo.metrics import HorizonMAE
+
+    net = ttczoo.zoo.load(name, progress=False)
+    if net.num_frames != data.num_frames:
+        raise SystemExit(
+            f"error: zoo entry {name} reads {net.num_frames} frames, the table's windows have "
+            f"{data.num_frames} (--model.num_frames)"
+        )
+    dataset = ClipDataset(data.source.frames(), data.windows(split), cameras=("left",))
+    loader = DataLoader(dataset, batch_size=data.batch_size, num_workers=data.num_workers)
+    metric = HorizonMAE(edges)
+    with torch.inference_mode():
+        for batch in loader:
+            predicted = net.seconds(net(batch["clip"])).clamp(0.0, data.horizon_s)
+            metric.update(predicted, batch["ttc_s"])
+    return metric.compute()
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -46,6 +91,11 @@ def main(argv: list[str] | None = None) -> None:
     own = argparse.ArgumentParser(prog="python -m ttczoo baseline", add_help=False)
     own.add_argument("--methods", default=DEFAULT_METHODS, help="comma-separated")
     own.add_argument("--split", default="test", choices=("train", "val", "test"))
+    own.add_argument(
+        "--models",
+        default="",
+        help="zoo entries scored as rows too (comma-separated; benchmark: the benchmark's own)",
+    )
     own.add_argument("--person_height_m", type=float, default=BaselineOptions.person_height_m)
     own.add_argument("--distance_noise_m", type=float, default=BaselineOptions.distance_noise_m)
     own.add_argument("--min_iou", type=float, default=BaselineOptions.min_iou)
@@ -73,6 +123,11 @@ def main(argv: list[str] | None = None) -> None:
         results = evaluate(data, methods, args.split, options, edges)
     except ValueError as e:  # a source without boxes, a method that needs the world
         raise SystemExit(f"error: {e}") from None
+    models = [m.strip() for m in args.models.split(",") if m.strip()]
+    if models == ["benchmark"]:
+        models = benchmark_entries(data)
+    for name in models:
+        results[name] = score_entry(name, data, args.split, edges)
     print(
         f"baselines, {args.split} split of {data.source.describe()} "
         f"({data.num_frames} frames a window, MAE by horizon bucket of the true TTC, s)"

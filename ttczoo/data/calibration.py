@@ -10,6 +10,7 @@ Calibration file (YAML or JSON; JSON is read by the same YAML parser)::
     extrinsic_form: direct        # or "R|t-inverse": the file gives camera→LIDAR [R|t],
                                   # turned into E = [Rᵀ | −Rᵀt]
     image_size: [width, height]   # pixels the calibration is for
+    distortion: [k1, k2, p1, p2, k3]   # optional: OpenCV's lens distortion (4, 5 or 8 values)
 
 The two rigs of the released data are presets (``rig1``: given as ``[R|t]`` and inverted;
 ``rig2``: direct). The release does not state their image size; the presets use 1344×798, twice
@@ -24,6 +25,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ttczoo.data.mapping_file import read_mapping_file
@@ -41,7 +43,7 @@ __all__ = [
 #: How a file gives the extrinsic.
 EXTRINSIC_FORMS = ("direct", "R|t-inverse")
 #: The keys of a calibration file (``name`` is informational, written by ``save``).
-_FILE_KEYS = ("K", "extrinsic", "extrinsic_form", "image_size", "name")
+_FILE_KEYS = ("K", "extrinsic", "extrinsic_form", "image_size", "distortion", "name")
 _ORTHONORMAL_TOL = 1e-3
 
 
@@ -58,12 +60,15 @@ class Calibration:
         extrinsic: (3, 4) ``E = [R | t]`` mapping LIDAR coordinates into camera coordinates.
         image_size: ``(width, height)`` in pixels.
         name: Where it came from (preset name or file), for messages and metadata.
+        distortion: OpenCV's distortion coefficients ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``;
+            empty for a pinhole camera.
     """
 
     K: np.ndarray
     extrinsic: np.ndarray
     image_size: tuple[int, int]
     name: str = field(default="")
+    distortion: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         where = f"calibration {self.name}: " if self.name else "calibration: "
@@ -78,6 +83,18 @@ class Calibration:
             ) from None
         if width < 1 or height < 1:
             raise CalibrationError(f"{where}image_size must be positive, got {self.image_size}")
+        try:
+            dist = tuple(float(v) for v in np.asarray(self.distortion, np.float64).ravel())
+        except (TypeError, ValueError):
+            raise CalibrationError(
+                f"{where}distortion must be a list of numbers, got {self.distortion!r}"
+            ) from None
+        if dist and (len(dist) not in (4, 5, 8) or not np.isfinite(dist).all()):
+            raise CalibrationError(
+                f"{where}distortion must hold 4, 5 or 8 finite numbers (OpenCV's k1, k2, p1, "
+                f"p2[, k3[, k4, k5, k6]]), got {list(dist)}"
+            )
+        object.__setattr__(self, "distortion", dist if any(dist) else ())
         K.setflags(write=False)
         E.setflags(write=False)
         object.__setattr__(self, "K", K)
@@ -113,9 +130,12 @@ class Calibration:
                 f"{path}: unknown key(s) {', '.join(hints)}; keys are {', '.join(_FILE_KEYS)}"
             )
         form = data.get("extrinsic_form", "direct")
-        return cls.from_extrinsic(
+        calib = cls.from_extrinsic(
             data["K"], data["extrinsic"], data["image_size"], form, name=str(path)
         )
+        if data.get("distortion"):
+            calib = cls(calib.K, calib.extrinsic, calib.image_size, calib.name, data["distortion"])
+        return calib
 
     @classmethod
     def from_extrinsic(
@@ -155,11 +175,26 @@ class Calibration:
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] < 3:
             raise ValueError(f"points must be (M, >=3), got shape {pts.shape}")
-        uvw = pts[:, :3] @ (self.K @ self.extrinsic[:, :3]).T + self.K @ self.extrinsic[:, 3]
-        w = uvw[:, 2]
-        front = w > 0
-        uv = np.full((len(pts), 2), np.nan)
-        uv[front] = uvw[front, :2] / w[front, None]
+        if self.distortion:
+            cam = pts[:, :3] @ self.extrinsic[:, :3].T + self.extrinsic[:, 3]
+            front = cam[:, 2] > 0
+            uv = np.full((len(pts), 2), np.nan)
+            if front.any():
+                dist = np.asarray(self.distortion, np.float64)
+                got, _ = cv2.projectPoints(cam[front], np.zeros(3), np.zeros(3), self.K, dist)
+                # Far off the axis the polynomial folds back into the image: keep only points
+                # whose pixel undistorts to their own ray again.
+                back = cv2.undistortPoints(got, self.K, dist)[:, 0]
+                ideal = cam[front, :2] / cam[front, 2:3]
+                good = np.linalg.norm(back - ideal, axis=1) < 1e-3 * (1 + np.abs(ideal).max(1))
+                front[np.flatnonzero(front)[~good]] = False
+                uv[front] = got[good, 0]
+        else:
+            uvw = pts[:, :3] @ (self.K @ self.extrinsic[:, :3]).T + self.K @ self.extrinsic[:, 3]
+            w = uvw[:, 2]
+            front = w > 0
+            uv = np.full((len(pts), 2), np.nan)
+            uv[front] = uvw[front, :2] / w[front, None]
         width, height = self.image_size
         with np.errstate(invalid="ignore"):
             inside = (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
@@ -176,7 +211,8 @@ class Calibration:
         K[0, 0], K[0, 1], K[1, 1] = K[0, 0] * sx, K[0, 1] * sx, K[1, 1] * sy
         K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
         K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-        return Calibration(K, self.extrinsic.copy(), (width, height), self.name)
+        # Distortion acts on normalised coordinates: the same coefficients at any size.
+        return Calibration(K, self.extrinsic.copy(), (width, height), self.name, self.distortion)
 
     def to_dict(self) -> dict:
         """JSON-ready fields (extrinsic in the direct form), loadable by :meth:`from_file`."""
@@ -186,7 +222,7 @@ class Calibration:
             "extrinsic_form": "direct",
             "image_size": list(self.image_size),
             "name": self.name,
-        }
+        } | ({"distortion": list(self.distortion)} if self.distortion else {})
 
     def save(self, path: str | Path) -> None:
         """Write :meth:`to_dict` as JSON."""

@@ -46,6 +46,11 @@ class ClipDataModule(L.LightningDataModule):
         batch_size: Clips per batch.
         num_workers: Loader worker processes.
         flip_p: Probability of flipping a training clip horizontally (all frames alike).
+        colour_jitter: Brightness, contrast and saturation jitter of training clips (0: off).
+        crop_scale: Smallest area share of a random resized crop of training clips, one crop
+            per clip (1: off).
+        frame_jitter_p: Probability that a training clip repeats one inner frame (a dropped
+            frame; the end frame and the target stay).
         stereo: Add the right camera's clips as training samples (when there is one).
         window_step: Take every k-th end frame (``.h5``: window) for training windows.
         eval_window_step: The same for val/test/predict windows.
@@ -65,6 +70,9 @@ class ClipDataModule(L.LightningDataModule):
         batch_size: int = 16,
         num_workers: int = 0,
         flip_p: float = 0.5,
+        colour_jitter: float = 0.0,
+        crop_scale: float = 1.0,
+        frame_jitter_p: float = 0.0,
         stereo: bool = True,
         window_step: int = 1,
         eval_window_step: int = 1,
@@ -94,6 +102,13 @@ class ClipDataModule(L.LightningDataModule):
         self.horizon_s, self.fps, self.image_size = horizon_s, fps, image_size
         self.batch_size, self.num_workers = batch_size, num_workers
         self.flip_p, self.stereo = flip_p, stereo
+        self.augment = dict(
+            flip_p=flip_p,
+            colour_jitter=colour_jitter,
+            crop_scale=crop_scale,
+            frame_jitter_p=frame_jitter_p,
+        )
+        train_transform(**self.augment)  # a bad value fails here, before any data is read
         self.window_step, self.eval_window_step = window_step, eval_window_step
         self.predict_split = predict_split
         self._datasets: dict[str, ClipDataset] = {}
@@ -165,7 +180,7 @@ class ClipDataModule(L.LightningDataModule):
             windows,
             cameras=("left", "right") if training and self.stereo else ("left",),
             image_size=self.image_size,
-            transform=train_transform(self.flip_p) if training else None,
+            transform=train_transform(**self.augment) if training else None,
         )
         self._datasets[split] = dataset
         return dataset

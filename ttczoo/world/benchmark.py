@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from ttczoo.data.dataset import FrameReader
 from ttczoo.data.sources import ClipSource, Split, WindowRule
 from ttczoo.data.windows import WindowIndex
-from ttczoo.world.synthetic import WORLD_VERSION, SyntheticWorld
+from ttczoo.world.synthetic import WORLD_VERSIONS, SyntheticWorld
 
 __all__ = ["BENCHMARKS", "Benchmark", "DataBenchmark", "benchmark_names", "get_benchmark"]
 
@@ -31,10 +31,12 @@ class DataBenchmark:
         name: Registry name, e.g. ``ttc-synth``.
         version: Bumped whenever the windows or their targets change.
         world: The synthetic world with its split by recording (generated on first use).
-        world_version: ``WORLD_VERSION`` the benchmark was defined on.
+        world_version: World version the benchmark was defined on (its world's ``version``).
         test_window_step: Every k-th end frame of the test recordings is scored (1: all),
             whatever the data module's ``eval_window_step``.
         description: One line for tables.
+        held_out: A second world in a style never seen in training (every recording is
+            test); ``Benchmark(name, held_out=True)`` scores it.
     """
 
     name: str
@@ -43,6 +45,7 @@ class DataBenchmark:
     world_version: int
     test_window_step: int = 1
     description: str = ""
+    held_out: SyntheticWorld | None = None
 
     @property
     def label(self) -> str:
@@ -51,12 +54,16 @@ class DataBenchmark:
 
     def check_world_version(self) -> None:
         """Refuse to run on a world whose rendering or labels changed since the definition."""
-        if self.world_version != WORLD_VERSION:
+        worlds = [self.world] + ([self.held_out] if self.held_out is not None else [])
+        if self.world_version not in WORLD_VERSIONS or any(
+            w.version != self.world_version for w in worlds
+        ):
             raise RuntimeError(
                 f"benchmark {self.label} was defined on synthetic world version "
-                f"{self.world_version}, this ttczoo renders version {WORLD_VERSION}, so its "
-                "numbers would not be comparable; define a new benchmark version "
-                "(ttczoo/world/benchmark.py)"
+                f"{self.world_version}; this ttczoo renders versions "
+                f"{', '.join(map(str, WORLD_VERSIONS))} and its world is version "
+                f"{self.world.version}, so its numbers would not be comparable; define a new "
+                "benchmark version (ttczoo/world/benchmark.py)"
             )
 
     def params(self) -> dict:
@@ -70,7 +77,7 @@ class DataBenchmark:
             "test_fraction": self.world.test_fraction,
             "split_seed": self.world.split_seed,
             "test_window_step": self.test_window_step,
-        }
+        } | ({"held_out": self.held_out.params()} if self.held_out is not None else {})
 
 
 TTC_SYNTH = DataBenchmark(
@@ -85,6 +92,8 @@ TTC_SYNTH = DataBenchmark(
         duration_s=20.0,
         image_size=64,
         stereo=True,
+        max_people=5,
+        version=2,
         val_fraction=0.05,
         test_fraction=0.6,
         split_seed=0,
@@ -94,26 +103,62 @@ TTC_SYNTH = DataBenchmark(
     description="synthetic hallways, 600 recordings x 20 s at 64 px; test = 360 recordings",
 )
 
-BENCHMARKS: dict[str, DataBenchmark] = {TTC_SYNTH.name: TTC_SYNTH}
+TTC_SYNTH_V2 = DataBenchmark(
+    name="ttc-synth",
+    version=2,
+    # World version 3 (people who change pace, stop, turn, walk in groups, avoid the robot or
+    # not, step out of doors; a robot that stops and sways; imaging effects) in corridors and
+    # open halls. Test: 840 recordings, for a standard error of about 0.01 s on the MAE
+    # difference of two models (benchmarks/zoo_reproduce.py measures it); train: 1155
+    # recordings, over 3,000 near collisions. Held out: outdoor walkways, never in training.
+    world=SyntheticWorld(
+        seed=2026,
+        num_recordings=2100,
+        duration_s=20.0,
+        image_size=64,
+        stereo=True,
+        environments=("corridor", "open_hall"),
+        val_fraction=0.05,
+        test_fraction=0.4,
+        split_seed=0,
+    ),
+    world_version=3,
+    test_window_step=1,
+    description="world v3 corridors and halls, 2100 recordings x 20 s at 64 px; test = 840",
+    held_out=SyntheticWorld(
+        seed=2027,
+        num_recordings=240,
+        duration_s=20.0,
+        image_size=64,
+        stereo=False,
+        environments=("walkway",),
+        val_fraction=0.0,
+        test_fraction=0.0,
+    ),
+)
+
+#: Every benchmark by ``name@version``; a bare name means its newest version.
+BENCHMARKS: dict[str, DataBenchmark] = {b.label: b for b in (TTC_SYNTH, TTC_SYNTH_V2)}
 
 
 def benchmark_names() -> list[str]:
-    return sorted(BENCHMARKS)
+    return sorted({label.partition("@")[0] for label in BENCHMARKS})
 
 
 def get_benchmark(name: str) -> DataBenchmark:
-    """The benchmark called ``name`` (``name@version`` must match its version)."""
+    """The benchmark called ``name`` (its newest version) or ``name@version``."""
     base, _, version = str(name).partition("@")
-    if base not in BENCHMARKS:
-        close = difflib.get_close_matches(base, BENCHMARKS, n=3)
+    versions = {b.version: b for b in BENCHMARKS.values() if b.name == base}
+    if not versions:
+        close = difflib.get_close_matches(base, benchmark_names(), n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
         raise KeyError(f"unknown benchmark {name!r}{hint} (known: {', '.join(benchmark_names())})")
-    bench = BENCHMARKS[base]
-    if version and version != str(bench.version):
-        raise KeyError(
-            f"benchmark {name!r}: this ttczoo defines {bench.label}, not version {version}"
-        )
-    return bench
+    if not version:
+        return versions[max(versions)]
+    if not version.isdigit() or int(version) not in versions:
+        known = ", ".join(versions[v].label for v in sorted(versions))
+        raise KeyError(f"benchmark {name!r}: this ttczoo defines {known}, not version {version}")
+    return versions[int(version)]
 
 
 @dataclass(frozen=True)
@@ -121,13 +166,20 @@ class Benchmark(ClipSource):
     """A named benchmark as a data source: its world, its split, its test windows.
 
     Args:
-        name: ``ttc-synth`` (optionally ``@version``); ``benchmark_names()`` lists them.
+        name: ``ttc-synth`` (its newest version) or ``name@version``; ``benchmark_names()``
+            lists them.
+        held_out: Score the benchmark's held-out style instead: every one of its recordings is
+            test, train and val are empty, and the target statistics (the constant baseline)
+            stay those of the benchmark's own training split.
     """
 
     name: str = "ttc-synth"
+    held_out: bool = False
 
     def __post_init__(self) -> None:
         self.definition.check_world_version()  # also refuses an unknown name, listing the known
+        if self.held_out and self.definition.held_out is None:
+            raise ValueError(f"benchmark {self.definition.label} has no held-out style")
 
     @property
     def definition(self) -> DataBenchmark:
@@ -135,12 +187,22 @@ class Benchmark(ClipSource):
 
     @property
     def world(self) -> SyntheticWorld:
-        return self.definition.world
+        """The world the windows come from (the held-out one with ``held_out``)."""
+        return self.definition.held_out if self.held_out else self.definition.world
+
+    def _split(self, split: Split) -> Split:
+        # The held-out world has no val or test share: all its recordings are in "train",
+        # its "test" is empty.
+        if not self.held_out:
+            return split
+        return {"test": "all", "all": "all"}.get(split, "test")
 
     def prepare(self) -> None:
         self.world.prepare()
 
     def split_names(self) -> dict[str, list[str]]:
+        if self.held_out:
+            return {"train": [], "val": [], "test": self.world.recording_names()}
         return self.world.split_names()
 
     def recording_names(self) -> list[str]:
@@ -156,13 +218,14 @@ class Benchmark(ClipSource):
     def windows(self, split: Split, rule: WindowRule, *, with_targets_only: bool) -> WindowIndex:
         if split == "test":
             rule = dataclasses.replace(rule, window_step=self.definition.test_window_step)
-        return self.world.windows(split, rule, with_targets_only=with_targets_only)
+        return self.world.windows(self._split(split), rule, with_targets_only=with_targets_only)
 
     def frames(self) -> FrameReader:
         return self.world.frames()
 
     def target_stats(self, rule: WindowRule) -> tuple[float, float]:
-        return self.world.target_stats(rule)
+        return self.definition.world.target_stats(rule)
 
     def describe(self) -> str:
-        return f"benchmark {self.definition.label}: {self.world.describe()}"
+        style = " (held-out style)" if self.held_out else ""
+        return f"benchmark {self.definition.label}{style}: {self.world.describe()}"

@@ -74,8 +74,13 @@ class Lidar:
         }
 
 
-def lidar_pose(camera: Camera, extrinsic: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def lidar_pose(
+    camera: Camera, extrinsic: np.ndarray, sway: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Pose of a LIDAR mounted on ``camera`` through the LIDAR->camera ``extrinsic`` (3, 4).
+
+    ``sway`` (3, 3): the camera's rotation away from its mean pose at this frame (world
+    version 3; the rig is rigid, so the LIDAR sways with it).
 
     Returns:
         ``origin (3,)`` in world coordinates with the platform at z = 0, and ``rotation (3, 3)``
@@ -83,7 +88,8 @@ def lidar_pose(camera: Camera, extrinsic: np.ndarray) -> tuple[np.ndarray, np.nd
     """
     e = np.asarray(extrinsic, np.float64)
     r_e, t_e = e[:, :3], e[:, 3]
-    to_world = camera.rotation @ _FLIP_Y  # OpenCV camera axes -> world axes
+    rotation = camera.rotation if sway is None else camera.rotation @ sway
+    to_world = rotation @ _FLIP_Y  # OpenCV camera axes -> world axes
     # p_cv = R_E p_L + t_E; the LIDAR origin (p_L = 0) sits at p_cv = t_E.
     return camera.offset + to_world @ t_e, to_world @ r_e
 
@@ -156,9 +162,16 @@ def surface_distance(body: BodyShape, sensor_xz: np.ndarray, samples: int = 256)
 class _Tracer:
     """Ray tracing of one recording: fixed rays, static planes, moving bodies."""
 
-    def __init__(self, lidar: Lidar, hall: Hallway, camera: Camera, extrinsic: np.ndarray):
+    def __init__(
+        self,
+        lidar: Lidar,
+        hall: Hallway,
+        camera: Camera,
+        extrinsic: np.ndarray,
+        sway: np.ndarray | None = None,
+    ):
         self.lidar = lidar
-        self.origin, self.rotation = lidar_pose(camera, extrinsic)
+        self.origin, self.rotation = lidar_pose(camera, extrinsic, sway)
         dirs_l = lidar.directions.reshape(-1, 3)
         self.dirs_l = dirs_l
         self.ring = np.repeat(np.arange(lidar.num_rings), lidar.directions.shape[1])
@@ -177,10 +190,21 @@ class _Tracer:
             )
         self.t_planes = ts.min(1)  # the hallway does not change along z
 
-    def trace(self, platform_z: float, bodies: list[BodyShape], k: int) -> np.ndarray:
+    def trace(
+        self, platform_z: float, bodies: list[BodyShape], k: int, obstacles: tuple = ()
+    ) -> np.ndarray:
         """(N,) distance along each ray to the nearest hit at frame ``k`` (inf: none)."""
         t = self.t_planes.copy()
         o = self.origin + np.array([0.0, 0.0, platform_z])
+        for box in obstacles:  # slab test against the box's three pairs of faces
+            lo = np.array([box.x_m - box.width_m / 2, 0.0, box.z_m - box.depth_m / 2])
+            hi = np.array([box.x_m + box.width_m / 2, box.height_m, box.z_m + box.depth_m / 2])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t0, t1 = (lo - o) / self.d, (hi - o) / self.d
+            t_in = np.nanmax(np.minimum(t0, t1), 1)
+            t_out = np.nanmin(np.maximum(t0, t1), 1)
+            hit = (t_in <= t_out) & (t_in > 0) & (t_in < t)
+            t = np.where(hit, t_in, t)
         dx, dy, dz = self.d[:, 0], self.d[:, 1], self.d[:, 2]
         for body in bodies:
             cx, cz = body.centre[k]
@@ -216,12 +240,21 @@ def scan_frames(
     times_s: np.ndarray,
     ego_z_m: np.ndarray,
     rng: np.random.Generator,
+    rotations: np.ndarray | None = None,
+    obstacles: tuple = (),
 ) -> Iterator[np.ndarray]:
-    """Yield one cloud per frame: ``(M, 4) float32`` columns x, y, z (LIDAR frame), ring."""
+    """Yield one cloud per frame: ``(M, 4) float32`` columns x, y, z (LIDAR frame), ring.
+
+    ``rotations`` (F, 3, 3): the camera's sway per frame (world version 3), which the LIDAR
+    shares; the hallway's planes are then traced per frame. ``obstacles``: boxes
+    (``obstacles.Obstacle``) the beams hit as well.
+    """
     tracer = _Tracer(lidar, hall, camera, extrinsic)
     bodies = [body_shapes(p, times_s) for p in people]
     for k in range(len(times_s)):
-        t = tracer.trace(float(ego_z_m[k]), bodies, k)
+        if rotations is not None:
+            tracer = _Tracer(lidar, hall, camera, extrinsic, rotations[k])
+        t = tracer.trace(float(ego_z_m[k]), bodies, k, obstacles)
         r = t + rng.normal(0.0, lidar.range_noise_m, t.shape)
         keep = np.isfinite(t) & (r >= lidar.min_range_m) & (r <= lidar.max_range_m)
         pts = tracer.dirs_l[keep] * r[keep, None]

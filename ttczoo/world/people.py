@@ -37,11 +37,14 @@ class Pedestrian:
         near: Whether the path was planned to come within 1 m of the platform.
         knots_s, knots_x_m, knots_z_m: Path knots; linear in between, clamped outside.
         until_s: The person leaves (through a door) at this time and is gone after.
+        since_s: The person appears (out of a door or a side corridor) at this time.
         facing_rad: Heading while standing still (0 = +z, pi/2 = +x).
         height_m, shoulder_m, depth_m: Body size (depth = chest front to back).
         step_m: Step length; the gait phase advances pi per step.
         gait_phase: Phase at the start of the path.
         shirt, trousers, skin, hair, shoes: Reflectances in [0, 1].
+        stripes: Horizontal stripes across the shirt (0: plain), of ``stripe`` colour.
+        bag: ``""``, ``backpack`` or ``shoulder_bag``, of ``bag_colour``.
     """
 
     kind: str
@@ -50,6 +53,7 @@ class Pedestrian:
     knots_x_m: tuple[float, ...]
     knots_z_m: tuple[float, ...]
     until_s: float = math.inf
+    since_s: float = -math.inf
     facing_rad: float = 0.0
     height_m: float = 1.75
     shoulder_m: float = 0.44
@@ -61,9 +65,13 @@ class Pedestrian:
     skin: Colour = (0.8, 0.6, 0.5)
     hair: Colour = (0.15, 0.1, 0.08)
     shoes: Colour = (0.1, 0.1, 0.1)
+    stripes: int = 0
+    stripe: Colour = (0.9, 0.9, 0.9)
+    bag: str = ""
+    bag_colour: Colour = (0.2, 0.2, 0.2)
 
     def floor_position(self, t_s: np.ndarray | float) -> np.ndarray:
-        """Feet position ``(..., 2)`` as world (x, z); NaN once the person has left."""
+        """Feet position ``(..., 2)`` as world (x, z); NaN before they appear and once they left."""
         t = np.asarray(t_s, dtype=np.float64)
         xz = np.stack(
             [
@@ -72,10 +80,11 @@ class Pedestrian:
             ],
             -1,
         )
-        return np.where((t >= self.until_s)[..., None], np.nan, xz)
+        gone = (t >= self.until_s) | (t < self.since_s)
+        return np.where(gone[..., None], np.nan, xz)
 
     def poses(self, t_s: np.ndarray) -> dict[str, np.ndarray]:
-        """Per-time ``x, z, heading, phase, speed`` and ``present`` (False once gone)."""
+        """Per-time ``x, z, heading, phase, speed`` and ``present`` (False before and after)."""
         t = np.asarray(t_s, dtype=np.float64)
         knots = np.asarray(self.knots_s)
         dx, dz = np.diff(self.knots_x_m), np.diff(self.knots_z_m)
@@ -91,14 +100,14 @@ class Pedestrian:
             "heading": heading,
             "phase": self.gait_phase + np.pi * walked / self.step_m,
             "speed": speed,
-            "present": t < self.until_s,
+            "present": (t < self.until_s) & (t >= self.since_s),
         }
 
 
 # Joint indices: per side (left 0-4, right 5-9) hip, ankle, toe, shoulder, hand; then
 _HIP_C, _NECK_0, _NECK_1, _HEAD, _NOSE = 10, 11, 12, 13, 14
 # Colour indices of the primitives.
-SHIRT, TROUSERS, SKIN, HAIR, SHOES = range(5)
+SHIRT, TROUSERS, SKIN, HAIR, SHOES, STRIPE, BAG = range(7)
 
 
 @dataclass
@@ -117,6 +126,7 @@ class BodyTrack:
         face: (F,) the face is visible (not walking away from the camera).
         shadow: (F, 12, 2) int32 fixed-point contact shadow polygon; ``shadow_ok`` (F,).
         light: (F,) illumination at the body's centre.
+        bag_behind: (F,) the bag (if any) is behind the body as the camera sees it.
     """
 
     valid: np.ndarray
@@ -131,16 +141,24 @@ class BodyTrack:
     shadow: np.ndarray
     shadow_ok: np.ndarray
     light: np.ndarray
+    bag_behind: np.ndarray | None = None
 
     def prims(self, k: int) -> list[tuple[int, bool, np.ndarray]]:
         """Frame ``k`` as ``(colour index, is_quad, fixed-point data)``, in drawing order."""
         far, near = ("l", "r") if self.left_far[k] else ("r", "l")
         q, e = self.quads, self.ellipses
-        out = [(SHIRT, True, q["arm_" + far][k]), (SKIN, False, e["hand_" + far][k])]
+        bag = q.get("bag")
+        out = []
+        if bag is not None and self.bag_behind[k]:
+            out.append((BAG, True, bag[k]))
+        out += [(SHIRT, True, q["arm_" + far][k]), (SKIN, False, e["hand_" + far][k])]
         for side in (far, near):
             out += [(TROUSERS, True, q["leg_" + side][k]), (SHOES, True, q["shoe_" + side][k])]
+        out.append((SHIRT, True, q["torso"][k]))
+        out += [(STRIPE, True, band[k]) for band in q.get("stripes", ())]
+        if bag is not None and not self.bag_behind[k]:
+            out.append((BAG, True, bag[k]))
         out += [
-            (SHIRT, True, q["torso"][k]),
             (SHIRT, True, q["arm_" + near][k]),
             (SKIN, False, e["hand_" + near][k]),
             (SKIN, True, q["neck"][k]),
@@ -246,6 +264,39 @@ def body_track(
         f * across(0.85 * person.shoulder_m, 0.9 * person.depth_m) / 2 / zc[:, _HIP_C],
         f * across(person.shoulder_m, person.depth_m) / 2 / zc[:, _NECK_0],
     )
+    if person.stripes:
+        c = quads["torso"]
+        n = 2 * person.stripes + 1
+        bands = []
+        for i in range(person.stripes):
+            a, b = (2 * i + 1) / n, (2 * i + 2) / n
+            bands.append(
+                np.stack(
+                    [
+                        c[:, 0] + (c[:, 1] - c[:, 0]) * a,
+                        c[:, 0] + (c[:, 1] - c[:, 0]) * b,
+                        c[:, 3] + (c[:, 2] - c[:, 3]) * b,
+                        c[:, 3] + (c[:, 2] - c[:, 3]) * a,
+                    ],
+                    1,
+                )
+            )
+        quads["stripes"] = bands
+    bag_behind = None
+    if person.bag:
+        if person.bag == "backpack":
+            back = -fwd * (person.depth_m / 2 + 0.08 * hs)
+            lo, hi, width = at(0.55 * big_h) + back, at(0.8 * big_h) + back, 0.3 * hs
+        else:  # a shoulder bag hangs at the hip on the right side
+            out = side * (person.shoulder_m / 2 + 0.05 * hs)
+            lo, hi, width = at(0.42 * big_h) + out, at(0.58 * big_h) + out, 0.12 * hs
+        ends = (np.concatenate([lo, hi], 1) - centre[:, None]) @ camera.rotation
+        ends[..., 2] = np.maximum(ends[..., 2], NEAR_PLANE_M)
+        ep = camera.project(ends)
+        quads["bag"] = _quads(
+            ep[:, 0], ep[:, 1], f * width / 2 / ends[:, 0, 2], f * width / 2 / ends[:, 1, 2]
+        )
+        bag_behind = ends[:, 0, 2] > zc[:, _HIP_C]
     quads["neck"] = _quads(
         px[:, _NECK_0], px[:, _NECK_1], half(0.11 * hs, _NECK_0), half(0.1 * hs, _NECK_1)
     )
@@ -277,13 +328,16 @@ def body_track(
         distance_m=np.linalg.norm(mid, axis=1),
         bbox=bbox,
         centre_px=px[:, _HIP_C],
-        quads={k: _fixed(v) for k, v in quads.items()},
+        quads={
+            k: [_fixed(b) for b in v] if k == "stripes" else _fixed(v) for k, v in quads.items()
+        },
         ellipses={k: _fixed(v) for k, v in ellipses.items()},
         left_far=zc[:, 3] > zc[:, 8],
         face=facing < 0.35,
         shadow=_fixed(camera.project(ring_c)),
         shadow_ok=shadow_ok,
         light=light,
+        bag_behind=bag_behind,
     )
 
 
@@ -313,11 +367,21 @@ def track_colours(
     far_colour: np.ndarray,
     vignette: np.ndarray,
 ) -> np.ndarray:
-    """(F, 5, 3) shaded grey levels of the person's colours: light, fog and vignetting."""
+    """(F, 7, 3) shaded grey levels of the person's colours: light, fog and vignetting."""
     size = vignette.shape[0]
     c = np.clip(np.nan_to_num(track.centre_px).astype(int), 0, size - 1)
     vig = vignette[c[:, 1], c[:, 0]]
-    refl = np.array([person.shirt, person.trousers, person.skin, person.hair, person.shoes])
+    refl = np.array(
+        [
+            person.shirt,
+            person.trousers,
+            person.skin,
+            person.hair,
+            person.shoes,
+            person.stripe,
+            person.bag_colour,
+        ]
+    )
     refl[[TROUSERS, SHOES]] *= 0.85  # legs get less of the ceiling light
     lit = refl[None] * (hall.colour_gain() * (track.light * vig)[:, None, None])
     fog = hall.fog(track.distance_m)[:, None, None]
@@ -346,8 +410,19 @@ def draw_body(img: np.ndarray, track: BodyTrack, k: int, colours: np.ndarray) ->
     _draw_prims(img, track.prims(k), cols, cv2.LINE_AA)
 
 
-def silhouette_stats(tracks: list[BodyTrack], k: int, size: int) -> tuple[np.ndarray, np.ndarray]:
+def silhouette_stats(
+    tracks: list[BodyTrack],
+    k: int,
+    size: int,
+    occluders: list[tuple[float, np.ndarray]] = (),
+    to_image=None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Boxes and visible fractions of all people in frame ``k``.
+
+    ``occluders``: (depth, (size, size) bool mask) of things that are not people (obstacles);
+    they hide the people behind them. ``to_image``: maps a (size, size) bool mask drawn on the
+    camera's canvas to the recorded image's (world version 3: sway and lens), where the boxes
+    and the visible pixels are then measured.
 
     Returns:
         ``boxes (P, 4)`` (x1, y1, x2, y2) of each silhouette clipped to the image, NaN when none of
@@ -357,10 +432,16 @@ def silhouette_stats(tracks: list[BodyTrack], k: int, size: int) -> tuple[np.nda
     num = len(tracks)
     boxes = np.full((num, 4), np.nan, np.float32)
     total = np.zeros(num)
-    ids = np.zeros((size, size), np.int16)
+    ids = None
     live = [i for i in range(num) if tracks[i].valid[k]]
-    ones = [255] * 5
-    for i in sorted(live, key=lambda i: -tracks[i].depth_m[k]):
+    ones = [255] * 7
+    order = [(-tracks[i].depth_m[k], 0, i) for i in live]
+    order += [(-depth, 1, j) for j, (depth, _) in enumerate(occluders)]
+    for _, is_occluder, i in sorted(order):
+        if is_occluder:
+            if ids is not None:
+                ids[occluders[i][1] if to_image is None else to_image(occluders[i][1])] = 0
+            continue
         x1, y1, x2, y2 = tracks[i].bbox[k]
         if x2 < 0 or y2 < 0 or x1 >= size or y1 >= size:
             continue
@@ -379,11 +460,17 @@ def silhouette_stats(tracks: list[BodyTrack], k: int, size: int) -> tuple[np.nda
             moved = [(c, q, _rescale(d, shift, scale, q)) for c, q, d in prims]
             _draw_prims(canvas, moved, ones, cv2.LINE_8)
             total[i] = cv2.countNonZero(canvas) / scale**2
-        if count == 0:
+        if to_image is not None:
+            on = to_image(on)
+        if count == 0 or not on.any():
             continue
         ys, xs = np.nonzero(on)
         boxes[i] = (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+        if ids is None:
+            ids = np.zeros(on.shape, np.int16)
         ids[on] = i + 1
+    if ids is None:
+        return boxes, np.zeros(num, np.float32)
     visible = np.bincount(ids.ravel(), minlength=num + 1)[1:]
     with np.errstate(divide="ignore", invalid="ignore"):
         vis = np.where(total > 0, np.minimum(visible / total, 1.0), 0.0)

@@ -8,6 +8,9 @@ run on it and compared with labels known exactly (DESIGN.md §6, issue 4 item 7)
       boxes/rec_0000/…      exact person boxes, one text file per frame (x1 y1 x2 y2 1.0)
       truth/rec_0000.npz    the world's ground truth (labels, distances, in-view flags)
       calibration.json      K of the world camera + the chosen rig's LIDAR->camera extrinsic
+      calibrations/rec_0000.json   the same with this recording's lens distortion (world
+                            version 3 draws a lens per recording; annotate each such recording
+                            with its own file)
       world_raw.json        world parameters, rig, LIDAR; "complete": true once all are written
 
 The LIDAR is mounted through the rig's extrinsic (``rig1``: about 12 cm behind, 8 cm left of and
@@ -28,16 +31,18 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from ttczoo.data.calibration import Calibration
 from ttczoo.data.windows import build_windows
 from ttczoo.task import FPS, HORIZON_S
 from ttczoo.world.lidar import Lidar, body_shapes, lidar_pose, scan_frames, surface_distance
 from ttczoo.world.scene import Camera
-from ttczoo.world.synthetic import NEAR_COLLISION_M, WORLD_VERSION, SyntheticWorld, WorldRecording
+from ttczoo.world.synthetic import NEAR_COLLISION_M, SyntheticWorld, WorldRecording
 from ttczoo.world.truth import near_collision_labels
 
 __all__ = [
     "MANIFEST",
     "CALIBRATION",
+    "CALIBRATIONS",
     "write_world_raw",
     "world_calibration",
     "exact_boxes",
@@ -54,13 +59,14 @@ MANIFEST = "world_raw.json"
 CALIBRATION = "calibration.json"
 BOXES = "boxes"
 TRUTH = "truth"
+CALIBRATIONS = "calibrations"
 #: World pixel coordinates (pixel i spans [i, i + 1)) minus this are OpenCV's (centre at i).
 PIXEL_SHIFT = 0.5
 
 
 def world_calibration(camera: Camera | int, rig: str = "rig1"):
     """A ``Calibration``: K of the world camera (or image size), extrinsic of preset ``rig``."""
-    from ttczoo.data.calibration import PRESETS, Calibration
+    from ttczoo.data.calibration import PRESETS
 
     if rig not in PRESETS:
         raise ValueError(f"unknown rig {rig!r}; presets are {sorted(PRESETS)}")
@@ -157,7 +163,7 @@ def write_world_raw(
                 "differ); use an empty folder"
             )
     meta = {
-        "world_version": WORLD_VERSION,
+        "world_version": world.version,
         **setup,
         "world": world.params(),
         "recordings": names,
@@ -175,6 +181,15 @@ def write_world_raw(
         for stale in out.glob(f".{glob.escape(target.name)}.*.tmp"):  # a killed write's
             stale.unlink(missing_ok=True)
         sim = world.simulate(i)
+        if sim.lens_k1:  # world version 3: this recording's camera has its own lens
+            (out / CALIBRATIONS).mkdir(exist_ok=True)
+            Calibration(
+                calib.K,
+                calib.extrinsic,
+                calib.image_size,
+                f"{names[i]} ({rig})",
+                (sim.lens_k1, 0.0, 0.0, 0.0, 0.0),
+            ).save(out / CALIBRATIONS / f"{names[i]}.json")
         write_box_files(exact_boxes(sim), out / BOXES / names[i])
         (out / TRUTH).mkdir(exist_ok=True)
         truth = sensor_truth(sim, calib.extrinsic)
@@ -198,6 +213,8 @@ def write_world_raw(
                 sim.times_s,
                 sim.ego_z_m,
                 rng,
+                rotations=sim.rotations,
+                obstacles=sim.obstacles,
             )
         )
         write_raw_mat(target, left, right, clouds, version=version)  # atomic

@@ -94,7 +94,7 @@ class HallwayRenderer:
         self._atlas = atlas = _atlas(hall, res_m or texture_resolution(camera.image_size))
         self._flat = atlas.flat
         self.far_colour = atlas.far_colour.astype(np.float32)
-        size = camera.image_size
+        size = camera.canvas_size
         uv = np.arange(size) + 0.5
         u, v = (a.ravel() - size / 2 for a in np.meshgrid(uv, uv))
         r2 = (u**2 + v**2) / (size**2 / 2)
@@ -163,7 +163,7 @@ class HallwayRenderer:
 
         depth = t * np.linalg.norm(d, axis=1)
         fog = hall.fog(depth)
-        size = camera.image_size
+        size = camera.canvas_size
         vig = 1 - hall.vignette * (u**2 + v**2) / (size**2 / 2)
         lit = ((1 - fog) * vig)[:, None].astype(np.float32)
         return {
@@ -199,7 +199,7 @@ class HallwayRenderer:
         t = np.take(self._flat, idx, 0).reshape(4, -1, 3).astype(np.float32)
         w0, w1 = self._a * (1 - wz), self._a * wz
         out = t[0] * w0[0] + t[1] * w0[1] + t[2] * w1[0] + t[3] * w1[1] + self._b
-        size, n_edge = self.camera.image_size, len(self._edge)
+        size, n_edge = self.camera.canvas_size, len(self._edge)
         image = out[: size * size]
         if n_edge:
             image[self._edge] = out[size * size :].reshape(4, n_edge, 3).mean(0)

@@ -30,9 +30,12 @@ from ttczoo.cache import ttczoo_home
 from ttczoo.data.recordings import RecordingWriter, find_recordings, is_complete_recording
 from ttczoo.data.sources import RecordingSource
 from ttczoo.task import FPS, HORIZON_S
+from ttczoo.world.frames import render_v3
 from ttczoo.world.people import body_track, draw_body, track_colours
 from ttczoo.world.plan import sample_people, sample_scene
 from ttczoo.world.render import HallwayRenderer
+from ttczoo.world.scenario import plan_scenario
+from ttczoo.world.scene import ENVIRONMENTS
 from ttczoo.world.truth import (
     NEAR_COLLISION_M,
     STEREO_BASELINE_M,
@@ -43,6 +46,7 @@ from ttczoo.world.truth import (
 
 __all__ = [
     "WORLD_VERSION",
+    "WORLD_VERSIONS",
     "NEAR_COLLISION_M",
     "STEREO_BASELINE_M",
     "SyntheticWorld",
@@ -51,10 +55,31 @@ __all__ = [
     "simulate_people",
 ]
 
-#: Bump when rendering or semantics change; part of the cache key.
-WORLD_VERSION = 2
+#: The newest world version (the default); part of the cache key. A version, once released,
+#: renders and labels as it did: older ones stay selectable with ``version``.
+WORLD_VERSION = 3
+#: Versions this ttczoo renders.
+WORLD_VERSIONS = (2, 3)
 #: Fields of a data source, not of the world: the split of its recordings (and a cache).
 _SOURCE_FIELDS = ("val_fraction", "test_fraction", "split_seed", "_cache")
+#: Knobs of version 3 only (version 2 leaves them out of its parameters and cache key).
+_V3_FIELDS = (
+    "version",
+    "environments",
+    "encounter_rate_hz",
+    "lateral_offset_m",
+    "react_p",
+    "stop_p",
+    "turn_p",
+    "group_p",
+    "late_entry_p",
+    "obstacle_p",
+    "robot_stop_rate_hz",
+    "heading_weave_deg",
+    "floor_jitter_deg",
+    "lens_distortion",
+    "imaging",
+)
 MARKER = "dataset.json"
 
 
@@ -70,7 +95,7 @@ class SyntheticWorld(RecordingSource):
         fps: Frame rate.
         image_size: Width and height of the square images.
         stereo: Also render the right camera (0.12 m to the right).
-        max_people: Most pedestrians in one recording.
+        max_people: Most pedestrians in one recording (default 5 in version 2, 20 in version 3).
         horizon_s: Forecast horizon; planned near collisions are at least this far apart.
         platform_speed_mps: Range of the platform's mean speed.
         walking_speed_mps: Range of the pedestrians' walking speed.
@@ -79,6 +104,27 @@ class SyntheticWorld(RecordingSource):
             leaves the split out).
         test_fraction: Share of recordings for test.
         split_seed: Seed of the split.
+        version: World version: 3 (default) or 2 (the world of ``ttc-synth`` version 1: planned
+            near collisions, constant-speed walkers, a steady camera; the knobs below are
+            version 3's and must keep their defaults with it).
+        environments: Places drawn per recording: ``corridor``, ``open_hall``, ``walkway``.
+        encounter_rate_hz: Planned encounters with the robot per second of recording.
+        lateral_offset_m: Range of the planned lateral offset of an encounter from the robot's
+            path (uniform; under about 1 m is a near collision unless someone swerves).
+        react_p: Share of people who avoid the robot (the others walk on as planned).
+        stop_p: Share of walkers who stop for a while.
+        turn_p: Share of walkers who change lanes on the way.
+        group_p: Share of encounters with a companion walking abreast.
+        late_entry_p: Share of encounters who step out of a door, a side corridor or from behind
+            an obstacle rather than walk in from afar.
+        obstacle_p: Share of recordings with pillars, cabinets, benches or planters.
+        robot_stop_rate_hz: How often the robot stops.
+        heading_weave_deg: Largest heading weave of the camera (steering).
+        floor_jitter_deg: Largest pitch and roll jitter from the floor, at 1 m/s.
+        lens_distortion: Largest barrel distortion, as OpenCV's ``-k1`` (at most 0.07: beyond,
+            a one-term barrel folds the image corners of a 91-degree lens back).
+        imaging: Draw an imaging style per recording (motion blur, auto-exposure, gamma, colour
+            cast, sensor noise, JPEG compression); False records the clean render.
     """
 
     seed: int = 0
@@ -87,14 +133,70 @@ class SyntheticWorld(RecordingSource):
     fps: float = FPS
     image_size: int = 112
     stereo: bool = True
-    max_people: int = 5
+    max_people: int | None = None
     horizon_s: float = HORIZON_S
     platform_speed_mps: tuple[float, float] = (0.2, 1.5)
     walking_speed_mps: tuple[float, float] = (0.5, 1.8)
     hallway_width_m: tuple[float, float] = (2.4, 5.0)
+    version: int = WORLD_VERSION
+    environments: tuple[str, ...] = ENVIRONMENTS
+    encounter_rate_hz: float = 0.6
+    lateral_offset_m: tuple[float, float] = (0.0, 2.0)
+    react_p: float = 0.6
+    stop_p: float = 0.15
+    turn_p: float = 0.2
+    group_p: float = 0.25
+    late_entry_p: float = 0.35
+    obstacle_p: float = 0.6
+    robot_stop_rate_hz: float = 1 / 30
+    heading_weave_deg: float = 4.0
+    floor_jitter_deg: float = 1.0
+    lens_distortion: float = 0.06
+    imaging: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.max_people is None:  # each version's own default (part of the cache key)
+            object.__setattr__(self, "max_people", 5 if self.version == 2 else 20)
+        if self.version not in WORLD_VERSIONS:
+            raise ValueError(
+                f"version must be one of {', '.join(map(str, WORLD_VERSIONS))}, got {self.version}"
+            )
+        if self.version == 2:
+            changed = [
+                f.name
+                for f in dataclasses.fields(SyntheticWorld)
+                if f.name in _V3_FIELDS[1:] and getattr(self, f.name) != f.default
+            ]
+            if changed:
+                raise ValueError(
+                    f"{', '.join(changed)} are knobs of world version 3; version 2 has none of them"
+                )
+        unknown = sorted(set(self.environments) - set(ENVIRONMENTS))
+        if unknown or not self.environments:
+            raise ValueError(
+                f"environments must be a non-empty choice of {', '.join(ENVIRONMENTS)}, "
+                f"got {list(self.environments)}"
+            )
+        for name in ("react_p", "stop_p", "turn_p", "group_p", "late_entry_p", "obstacle_p"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(
+                    f"{name} must be a probability in [0, 1], got {getattr(self, name)}"
+                )
+        for name in (
+            "encounter_rate_hz",
+            "robot_stop_rate_hz",
+            "heading_weave_deg",
+            "floor_jitter_deg",
+            "lens_distortion",
+        ):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.lens_distortion > 0.07:
+            raise ValueError(f"lens_distortion must be at most 0.07, got {self.lens_distortion}")
+        lo, hi = self.lateral_offset_m
+        if not 0 <= lo <= hi:
+            raise ValueError(f"lateral_offset_m must be a range 0 <= low <= high, got {lo, hi}")
         if self.num_recordings < 0 or self.max_people < 0:
             raise ValueError("num_recordings and max_people must be >= 0")
         if not (self.duration_s > 0 and self.fps > 0 and self.horizon_s > 0):
@@ -117,11 +219,12 @@ class SyntheticWorld(RecordingSource):
         return ("left", "right") if self.stereo else ("left",)
 
     def params(self) -> dict:
-        """The world's fields (not the split) as JSON-ready values."""
+        """The world's fields (not the split) as JSON-ready values (version 2: its own only)."""
+        skip = _SOURCE_FIELDS + (_V3_FIELDS if self.version == 2 else ())
         return {
             f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v
             for f in dataclasses.fields(SyntheticWorld)
-            if f.name not in _SOURCE_FIELDS
+            if f.name not in skip
         }
 
     def prepare(self) -> None:
@@ -135,8 +238,8 @@ class SyntheticWorld(RecordingSource):
         return f"{text}: {super().describe()}" if "recordings" in self._cache else text
 
     def cache_key(self) -> str:
-        """12 hex digits identifying the fields and ``WORLD_VERSION``."""
-        blob = json.dumps({"world_version": WORLD_VERSION, **self.params()}, sort_keys=True)
+        """12 hex digits identifying the fields and the world version."""
+        blob = json.dumps({"world_version": self.version, **self.params()}, sort_keys=True)
         return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
     def default_root(self) -> Path:
@@ -144,6 +247,8 @@ class SyntheticWorld(RecordingSource):
 
     def simulate(self, index: int) -> WorldRecording:
         """Plan recording ``index`` and compute its ground truth (no pixels)."""
+        if self.version >= 3:
+            return self._simulate_v3(index)
         rng = np.random.default_rng([self.seed, index])
         hall, cam, platform = sample_scene(rng, self)
         people = sample_people(rng, self, hall, cam, platform)
@@ -158,8 +263,30 @@ class SyntheticWorld(RecordingSource):
             index=index,
         )
 
+    def _simulate_v3(self, index: int) -> WorldRecording:
+        rng = np.random.default_rng([self.seed, index, 3])
+        plan = plan_scenario(rng, self)
+        return simulate_people(
+            hall=plan.hallway,
+            camera=plan.camera,
+            platform=plan.robot,
+            people=plan.people,
+            num_frames=self.num_frames,
+            fps=self.fps,
+            seed=self.seed,
+            index=index,
+            rotations=plan.robot.camera_rotations(np.arange(self.num_frames) / self.fps),
+            lens_k1=plan.lens_k1,
+            obstacles=plan.obstacles,
+            imaging=plan.imaging,
+            version=3,
+        )
+
     def render(self, sim: WorldRecording, camera: str = "left") -> Iterator[np.ndarray]:
         """Yield the frames of ``camera`` (``left`` or ``right``) as (H, W, 3) uint8 RGB."""
+        if sim.version >= 3:
+            yield from render_v3(sim, camera)
+            return
         cam = sim.camera_for(camera)
         renderer = HallwayRenderer(sim.hallway, cam)
         tracks = [body_track(p, sim.times_s, cam, sim.ego_z_m, sim.hallway) for p in sim.people]
@@ -236,7 +363,7 @@ class SyntheticWorld(RecordingSource):
                             future.cancel()
                         raise
         meta = {
-            "world_version": WORLD_VERSION,
+            "world_version": self.version,
             "cache_key": self.cache_key(),
             "params": self.params(),
             "recordings": names,
@@ -258,7 +385,7 @@ class SyntheticWorld(RecordingSource):
             cameras=self.cameras,
             fps=self.fps,
             source=f"synthetic-world:{self.cache_key()}",
-            extra={"world_version": WORLD_VERSION, **sim.summary()},
+            extra={"world_version": self.version, **sim.summary()},
         ) as writer:
             for camera in self.cameras:
                 for k, frame in enumerate(self.render(sim, camera)):
