@@ -20,6 +20,7 @@ from ttczoo.cli.train import run_training
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 CONFIGS = sorted(CONFIG_DIR.rglob("*.yaml"))
+ZOO_DIR = CONFIG_DIR.parent / "zoo"
 PAPER_CONFIGS = sorted((CONFIG_DIR / "paper").glob("*.yaml"))
 
 # A small image side each backbone takes (VGG-16 halves it five times; AlexNet needs 63).
@@ -87,6 +88,8 @@ def _on_tiny_data(path: Path, recordings: Path, *, image_size: int | None = None
     ]
     if "hidden_features" in (config["model"].get("head_args") or {}):
         args += ["--model.head_args.hidden_features", "8"]  # the paper's 2048 only slows it down
+    if config["model"].get("init_weights"):
+        args += ["--model.init_weights", "null"]  # the weights fit the full-size net only
     return args
 
 
@@ -112,7 +115,12 @@ def test_config_is_flat_and_complete(path):
     model, data = config["model"], config["data"]
     assert {"backbone", "fuser", "head", "num_frames", "optimizer"} <= set(model)
     assert isinstance(model["backbone_args"]["image_size"], int)
-    assert "init_weights" not in model or model["init_weights"] is None  # trains from scratch
+    # From scratch, or from an entry shipped in zoo/ (offline, no download).
+    weights = model.get("init_weights")
+    if weights is not None:
+        assert weights.startswith("zoo:"), weights
+        manifest = yaml.safe_load((ZOO_DIR / f"{weights[4:]}.yaml").read_text())
+        assert (ZOO_DIR / manifest["file"]["path"]).is_file()
     # The data follows the model (frames, horizon) and serves frames as the source stores them.
     assert not {"num_frames", "horizon_s", "image_size"} & set(data)
     assert data["source"]["class_path"] in {"SyntheticWorld", "Benchmark"}

@@ -403,6 +403,36 @@ def test_add_a_run_trained_on_a_synthetic_world(tmp_path_factory, tmp_path, monk
     assert mae == pytest.approx(manifest.metrics["mae_s"], abs=1e-4)
 
 
+def test_an_entry_on_a_benchmark_states_its_baselines_and_held_out_style(
+    run, tmp_path, monkeypatch
+) -> None:
+    """Beside its test MAE a benchmark entry's manifest holds its train and val MAE, the
+    tracking baselines on the same windows and the MAE on the held-out style."""
+    import dataclasses
+
+    from ttczoo.world import SyntheticWorld
+    from ttczoo.world.benchmark import BENCHMARKS, DataBenchmark
+
+    world = SyntheticWorld(**TINY_WORLD)
+    world.generate(workers=1, progress=False)  # into this test's TTCZOO_HOME, in-process
+    bench = DataBenchmark(
+        "tiny-synth", 1, dataclasses.replace(world, val_fraction=0.2, test_fraction=0.3),
+        world.version, held_out=dataclasses.replace(world, val_fraction=0.0, test_fraction=0.0),
+    )  # fmt: skip
+    monkeypatch.setitem(BENCHMARKS, bench.label, bench)
+    manifest = add_checkpoint(
+        _world_checkpoint(run, tmp_path / "world.ckpt"), name="resnet8_concat3.bench",
+        description="tiny", licence="MIT",
+        citation="the test", zoo_dir=tmp_path / "zoo", benchmark="tiny-synth", progress=False,
+    )  # fmt: skip
+    m = manifest.metrics
+    assert m["benchmark"] == "tiny-synth@1"
+    assert set(m["baselines"]) == {"cv-oracle", "cv-lidar", "cv-box"}
+    assert m["train_samples"] > 0 and m["train_mae_s"] > 0 and m["val_mae_s"] > 0
+    # the held-out world is every recording of the same tiny world: more windows than test
+    assert m["held_out"]["samples"] > m["samples"] and m["held_out"]["mae_s"] > 0
+
+
 @pytest.mark.parametrize("damage", ["other head", "extra key"])
 def test_add_names_weights_that_do_not_fit(run, tmp_path, damage) -> None:
     state = torch.load(run.ckpt, map_location="cpu", weights_only=True)["state_dict"]

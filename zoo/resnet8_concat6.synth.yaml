@@ -1,7 +1,7 @@
 format_version: 3
 name: resnet8_concat6.synth
 description: 'DroNet''s ResNet-8 (RGB, from scratch) + the paper''s concat fuser over 6 frames at 64 px:
-  the quickstart recipe on ttc-synth''s training split, 12 epochs, best val/mae'
+  the quickstart recipe on ttc-synth@1''s training split (world version 2), 12 epochs, best val/mae'
 kind: ttcnet
 model:
   backbone: resnet8

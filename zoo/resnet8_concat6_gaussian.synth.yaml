@@ -1,7 +1,7 @@
 format_version: 3
 name: resnet8_concat6_gaussian.synth
 description: 'As resnet8_concat6.synth with the gaussian head (mean + variance, NLL): a TTC and its uncertainty;
-  12 epochs on ttc-synth''s training split, best val/mae'
+  12 epochs on ttc-synth@1''s training split (world version 2), best val/mae'
 kind: ttcnet
 model:
   backbone: resnet8
