@@ -74,6 +74,8 @@ def _fit_tinynet(recordings: Path, ckpt_dir: Path, backbone: str = "tinynet") ->
         "fit",
         "--config",
         str(QUICKSTART),
+        "--model.init_weights",
+        "null",  # the quickstart's zoo weights fit its own backbone only
         "--model.backbone",
         backbone,
         "--model.backbone_args",
