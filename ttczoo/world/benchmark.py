@@ -108,9 +108,9 @@ TTC_SYNTH_V2 = DataBenchmark(
     version=2,
     # World version 3 (people who change pace, stop, turn, walk in groups, avoid the robot or
     # not, step out of doors; a robot that stops and sways; imaging effects) in corridors and
-    # open halls. Test: 840 recordings, for a standard error of about 0.01 s on the MAE
-    # difference of two models (benchmarks/zoo_reproduce.py measures it); train: 1155
-    # recordings, over 3,000 near collisions. Held out: outdoor walkways, never in training.
+    # open halls. Test: 840 recordings, so that the MAE difference of two methods on the same
+    # windows has a standard error near 0.01 s (benchmarks/benchmark_resolution.py: 0.004-0.013);
+    # train: 1155 recordings, 3,228 near collisions. Held out: outdoor walkways, never in training.
     world=SyntheticWorld(
         seed=2026,
         num_recordings=2100,
