@@ -205,6 +205,9 @@ def test_a_version_3_recording_says_how_it_was_made():
     assert set(summary["camera_sway_deg"]) == {"yaw", "pitch", "roll"}
     assert summary["imaging"] is not None and summary["lens_k1"] <= 0
     assert sim.ground_truth()["camera_rotation"].shape == (sim.num_frames, 3, 3)
+    from ttczoo.world.people import KINDS
+
+    assert sim.people and {p.kind for p in sim.people} <= set(KINDS)
     frames = np.stack(list(world.render(sim)))
     assert frames.shape == (sim.num_frames, 32, 32, 3) and frames.dtype == np.uint8
     again = np.stack(list(world.render(world.simulate(1))))

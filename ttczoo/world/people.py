@@ -19,7 +19,8 @@ from ttczoo.world.scene import Camera, Hallway
 
 __all__ = ["KINDS", "Pedestrian", "BodyTrack", "body_track", "draw_body", "silhouette_stats"]
 
-KINDS = ("head_on", "crossing", "same_direction", "walking_away", "standing")
+#: How a path was planned: world version 2's kinds, then version 3's (``crowd``).
+KINDS = ("head_on", "crossing", "same_direction", "walking_away", "standing", "oncoming")
 #: Bodies closer than this to the image plane are not drawn (they are passing the camera).
 NEAR_PLANE_M = 0.12
 _SHIFT = 4  # cv2 fixed-point bits: sub-pixel precise, anti-aliased shapes
