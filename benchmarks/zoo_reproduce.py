@@ -95,7 +95,7 @@ def main() -> None:
         for bench in sorted({m.metrics["benchmark"] for m, _, _ in rows}):
             group = {m.name: errors[m.name] for m, _, _ in rows if m.metrics["benchmark"] == bench}
             print(f"\n{bench}:", end="")
-            _bootstrap(group, args.bootstrap)
+            bootstrap(group, args.bootstrap)
         if worst > 1e-3:
             raise SystemExit(1)
 
@@ -113,7 +113,9 @@ def _window_errors(m, args) -> dict[tuple[str, int], float]:
     }
 
 
-def _bootstrap(errors: dict[str, dict], draws: int) -> None:
+def bootstrap(errors: dict[str, dict], draws: int) -> None:
+    """Standard errors of each MAE and of each pair's difference, resampling recordings
+    (``errors``: method -> {(recording, end frame): absolute error})."""
     names = sorted(errors)
     keys = sorted(set.intersection(*(set(e) for e in errors.values())))
     recs = sorted({k[0] for k in keys})

@@ -59,14 +59,14 @@ def benchmark_entries(data) -> list[str]:
     return names
 
 
-def score_entry(name: str, data, split: str, edges) -> dict[str, float]:
-    """HorizonMAE of zoo entry ``name`` on ``split``'s windows (left camera, no augmentation)."""
+def entry_forecasts(name: str, data, split: str):
+    """Zoo entry ``name``'s TTC (s) for each window with a target of ``split``, in the order of
+    ``data.windows(split)`` (left camera, no augmentation)."""
     import torch
     from torch.utils.data import DataLoader
 
     import ttczoo.zoo
     from ttczoo.data.dataset import ClipDataset
-    from ttczoo.metrics import HorizonMAE
 
     net = ttczoo.zoo.load(name, progress=False)
     if net.num_frames != data.num_frames:
@@ -76,11 +76,19 @@ def score_entry(name: str, data, split: str, edges) -> dict[str, float]:
         )
     dataset = ClipDataset(data.source.frames(), data.windows(split), cameras=("left",))
     loader = DataLoader(dataset, batch_size=data.batch_size, num_workers=data.num_workers)
-    metric = HorizonMAE(edges)
     with torch.inference_mode():
-        for batch in loader:
-            predicted = net.seconds(net(batch["clip"])).clamp(0.0, data.horizon_s)
-            metric.update(predicted, batch["ttc_s"])
+        out = [net.seconds(net(b["clip"])).clamp(0.0, data.horizon_s) for b in loader]
+    return torch.cat(out)
+
+
+def score_entry(name: str, data, split: str, edges) -> dict[str, float]:
+    """HorizonMAE of zoo entry ``name`` on ``split``'s windows (left camera, no augmentation)."""
+    import torch
+
+    from ttczoo.metrics import HorizonMAE
+
+    metric = HorizonMAE(edges)
+    metric.update(entry_forecasts(name, data, split), torch.from_numpy(data.windows(split).ttc_s))
     return metric.compute()
 
 
