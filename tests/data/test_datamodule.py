@@ -100,7 +100,22 @@ def test_loader_batches(source):
     data.setup("fit")
     batch = next(iter(data.train_dataloader()))
     assert batch["clip"].shape == (5, 4, 3, 16, 16) and batch["ttc_s"].shape == (5,)
-    assert set(batch) == {"clip", "ttc_s", "recording", "end_frame", "camera"}
+    assert set(batch) == {"clip", "ttc_s", "observed_s", "recording", "end_frame", "camera"}
+    assert not batch["ttc_s"].isnan().any()  # the paper's task: event windows only
+
+
+def test_event_free_windows_are_served_on_request_with_what_their_labels_reach(source):
+    plain = ClipDataModule(source, num_frames=4)
+    every = ClipDataModule(source, num_frames=4, event_free_windows=True)
+    for split in ("train", "val", "test"):
+        events = plain.dataset(split).windows
+        served = every.dataset(split).windows
+        assert served.event.sum() == len(events) and len(served) > len(events)
+        assert served.event_free.any() or served.censored.any()
+    train = every.dataset("train")
+    item = train[int(np.flatnonzero(~train.windows.event[train._window])[0])]
+    assert item["ttc_s"].isnan() and 0.0 <= float(item["observed_s"]) <= 6.0
+    assert every.target_mean == pytest.approx(plain.target_mean)  # from event windows only
 
 
 def test_a_lone_last_training_sample_is_dropped_and_only_then(source):

@@ -22,7 +22,8 @@ def _dataset(root, num_frames: int = 4, **kwargs) -> ClipDataset:
 def test_clips_are_uint8_time_channel_height_width_with_seconds(tiny_recordings):
     ds = _dataset(tiny_recordings)
     item = ds[0]
-    assert set(item) == {"clip", "ttc_s", "recording", "end_frame", "camera"}
+    assert set(item) == {"clip", "ttc_s", "observed_s", "recording", "end_frame", "camera"}
+    assert float(item["observed_s"]) == pytest.approx(float(ds.windows.observed_s[0]))
     assert item["clip"].dtype == torch.uint8 and item["clip"].shape == (4, 3, 16, 16)
     end = int(item["end_frame"])
     # frame numbers are stamped in pixel (0, 0): oldest first, ending at end_frame

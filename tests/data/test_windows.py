@@ -116,3 +116,68 @@ def test_bad_parameters_fail(bad):
         build_windows([np.zeros(5)], **bad)
     with pytest.raises(ValueError, match="at least one frame"):
         ttc_targets(np.zeros(5), horizon_s=0.01, fps=10.0)
+
+
+# --- event-free and censored windows (hand-computed) -----------------------------------------
+
+
+def test_observed_seconds_count_the_labels_left():
+    from ttczoo.data.windows import observed_seconds
+
+    seen = observed_seconds(70, horizon_s=6.0, fps=10.0)
+    assert seen[0] == pytest.approx(6.0) and seen[9] == pytest.approx(6.0)  # 60 labels ahead
+    assert seen[10] == pytest.approx(5.9)  # frames 11..69: 59 labels
+    assert seen[68] == pytest.approx(0.1) and seen[69] == 0.0  # the last frame sees nothing
+
+
+def test_a_recording_without_any_event_gives_event_free_then_censored_windows():
+    index = build_windows([np.zeros(80, np.uint8)], num_frames=3, with_targets_only=False)
+    assert np.isnan(index.ttc_s).all() and not index.event.any()
+    # end frames 2..79; frame n sees min(60, 79 - n) labels
+    assert index.event_free.tolist() == [n <= 19 for n in range(2, 80)]
+    censored = index.end_frame[index.censored]
+    assert censored.tolist() == list(range(20, 80))
+    np.testing.assert_allclose(index.observed_s[index.censored], (79 - censored) / 10, atol=1e-6)
+
+
+def test_an_event_at_the_last_label_is_an_event_and_the_windows_after_it_are_censored():
+    labels = labels_with(50, [49])  # the recording's last frame is positive
+    index = build_windows([labels], num_frames=1, with_targets_only=False)
+    ttc = dict(zip(index.end_frame.tolist(), index.ttc_s.tolist()))
+    assert ttc[48] == pytest.approx(0.1) and ttc[0] == pytest.approx(4.9)  # all events
+    assert index.event[:49].all()
+    assert index.censored.tolist() == [False] * 49 + [True]  # frame 49 sees no label
+    assert index.observed_s[-1] == 0.0
+    # an event 6 s ahead at the horizon's last label, seen by a window with exactly 60 labels
+    edge = build_windows([labels_with(61, [60])], num_frames=1, with_targets_only=False)
+    assert edge.ttc_s[0] == pytest.approx(6.0) and edge.observed_s[0] == pytest.approx(6.0)
+
+
+def test_censoring_with_frame_strides_and_window_steps_keeps_the_end_frame_rule():
+    labels = labels_with(40, [5])
+    index = build_windows(
+        [labels], num_frames=3, frame_stride=4, window_step=3, with_targets_only=False
+    )
+    assert index.end_frame.tolist() == list(range(8, 40, 3))  # (3 - 1) * 4 of history
+    assert not index.event.any()  # the only positive is before every end frame
+    np.testing.assert_allclose(index.observed_s, np.minimum(39 - index.end_frame, 60) / 10)
+    assert index.censored.all()  # 40 frames: no window sees 60 labels
+
+
+def test_censoring_at_another_frame_rate_counts_labels_at_that_rate():
+    labels = labels_with(30, [25])
+    index = build_windows([labels], num_frames=1, fps=5.0, horizon_s=2.0, with_targets_only=False)
+    observed = dict(zip(index.end_frame.tolist(), index.observed_s.tolist()))
+    ttc = dict(zip(index.end_frame.tolist(), index.ttc_s.tolist()))
+    assert observed[0] == pytest.approx(2.0) and observed[27] == pytest.approx(0.4)  # 2 labels
+    assert ttc[15] == pytest.approx(2.0) and np.isnan(ttc[14])  # 10 labels = 2 s at 5 fps
+    assert index.event_free[index.end_frame == 14].all()  # no positive in 15..24, all seen
+    assert index.censored[index.end_frame == 27].all()  # 28, 29: no positive, then the end
+    assert index.horizon_s == 2.0
+
+
+def test_subset_keeps_what_the_labels_reach():
+    index = build_windows([labels_with(90, [70])], num_frames=2, with_targets_only=False)
+    kept = index.subset(index.censored)
+    assert len(kept) == index.censored.sum() and kept.censored.all()
+    assert kept.horizon_s == index.horizon_s

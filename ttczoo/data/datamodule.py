@@ -52,6 +52,11 @@ class ClipDataModule(L.LightningDataModule):
         frame_jitter_p: Probability that a training clip repeats one inner frame (a dropped
             frame; the end frame and the target stay).
         stereo: Add the right camera's clips as training samples (when there is one).
+        event_free_windows: Serve windows without a near collision in their horizon too
+            (event-free ones, and those censored by the end of a recording) in train, val and
+            test: what time-to-event heads (``hazard``) learn "nobody is coming" from. Off by
+            default, as in the paper: other heads then see only event windows, and the MAE is
+            scored on event windows either way.
         window_step: Take every k-th end frame (``.h5``: window) for training windows.
         eval_window_step: The same for val/test/predict windows.
         predict_split: Which split `predict` runs over (all its windows, with or without
@@ -74,6 +79,7 @@ class ClipDataModule(L.LightningDataModule):
         crop_scale: float = 1.0,
         frame_jitter_p: float = 0.0,
         stereo: bool = True,
+        event_free_windows: bool = False,
         window_step: int = 1,
         eval_window_step: int = 1,
         predict_split: PredictSplit = "test",
@@ -102,6 +108,7 @@ class ClipDataModule(L.LightningDataModule):
         self.horizon_s, self.fps, self.image_size = horizon_s, fps, image_size
         self.batch_size, self.num_workers = batch_size, num_workers
         self.flip_p, self.stereo = flip_p, stereo
+        self.event_free_windows = event_free_windows
         self.augment = dict(
             flip_p=flip_p,
             colour_jitter=colour_jitter,
@@ -165,11 +172,10 @@ class ClipDataModule(L.LightningDataModule):
                 f"the {source} split of {self.source.describe()} is empty; add data or change "
                 "how the source splits it (its val_fraction / test_fraction, or files)"
             )
-        windows = self.source.windows(
-            source, self.rule(split), with_targets_only=split != "predict"
-        )
+        targets_only = split != "predict" and not self.event_free_windows
+        windows = self.source.windows(source, self.rule(split), with_targets_only=targets_only)
         if len(windows) == 0:
-            what = "window" if split == "predict" else "window with a near collision"
+            what = "window" if not targets_only else "window with a near collision"
             raise ValueError(
                 f"the {source} split of {self.source.describe()} has no {what} within "
                 f"{self.horizon_s:g} s ({self.num_frames} frames a window); nothing to "

@@ -71,7 +71,8 @@ class ClipDataset(Dataset):
         transform: Applied to each ``(T, 3, H, W)`` uint8 clip.
 
     Each item is a dict: ``clip`` (T, 3, H, W) uint8, ``ttc_s`` float32 (NaN without target),
-    ``recording`` and ``end_frame`` int64, ``camera`` int64 (position in CAMERAS).
+    ``observed_s`` float32 (seconds of labels the window's horizon covers), ``recording`` and
+    ``end_frame`` int64, ``camera`` int64 (position in CAMERAS).
     """
 
     def __init__(
@@ -123,6 +124,7 @@ class ClipDataset(Dataset):
         return {
             "clip": clip.contiguous(),
             "ttc_s": torch.tensor(self.windows.ttc_s[w], dtype=torch.float32),
+            "observed_s": torch.tensor(self.windows.observed_s[w], dtype=torch.float32),
             "recording": torch.tensor(self.windows.recording[w], dtype=torch.int64),
             "end_frame": torch.tensor(self.windows.end_frame[w], dtype=torch.int64),
             "camera": torch.tensor(self._camera[index], dtype=torch.int64),

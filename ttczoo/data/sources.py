@@ -442,8 +442,14 @@ class H5Windows(ClipSource):
             keep = np.isfinite(ttc)
             index, ttc = index[keep], ttc[keep]
         file_index = list(self.paths).index(self._file_split(split))
+        # A stored window's label is its whole future: every window sees the full horizon.
         return WindowIndex(
-            np.full(len(index), file_index, dtype=np.int64), index, ttc, rule.num_frames, 1
+            np.full(len(index), file_index, dtype=np.int64),
+            index,
+            ttc,
+            rule.num_frames,
+            1,
+            horizon_s=rule.horizon_s,
         )
 
     def frames(self) -> FrameReader:

@@ -7,6 +7,12 @@ target (NaN) and is left out of the regression set unless asked for.
 
     frames:  n-(N-1)·s … n-s, n      labels: n+1 … n+H
              └──── window ────┘              └─ first positive at n+T → ttc_s = T/fps
+
+Every window also records how far its labels reach, ``observed_s = min(H, F-1-n) / fps`` for a
+recording of ``F`` frames. A window without a positive is *event-free* ("no near collision within
+the horizon") when it sees all ``H`` labels, and *censored* at ``observed_s`` when the recording
+ends first: nobody came near in the labels it has, and nothing is known after them. Time-to-event
+heads train on all three kinds; the paper's task uses the event windows only.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import numpy as np
 
 from ttczoo.task import FPS, HORIZON_S
 
-__all__ = ["WindowIndex", "build_windows", "ttc_targets"]
+__all__ = ["WindowIndex", "build_windows", "observed_seconds", "ttc_targets"]
 
 
 def ttc_targets(
@@ -50,15 +56,55 @@ def ttc_targets(
     return ttc
 
 
+def observed_seconds(
+    num_labels: int, *, horizon_s: float = HORIZON_S, fps: float = FPS
+) -> np.ndarray:
+    """Seconds of future labels each frame of a recording of ``num_labels`` frames sees.
+
+    Returns:
+        (F,) float32: ``min(H, F - 1 - n) / fps`` with ``H = round(horizon_s * fps)``, so the
+        last frame sees nothing (0) and a frame ``H`` or more before the end sees the horizon.
+    """
+    horizon = int(round(horizon_s * fps))
+    remaining = np.arange(num_labels - 1, -1, -1, dtype=np.int64)
+    return np.minimum(remaining, horizon).astype(np.float32) / np.float32(fps)
+
+
 @dataclass(frozen=True)
 class WindowIndex:
-    """Windows as frame numbers only: recording number, end frame, target seconds."""
+    """Windows as frame numbers only: recording number, end frame, target seconds.
+
+    ``observed_s`` is how many seconds of labels each window's horizon covers (None: all of
+    ``horizon_s``, as for the paper's window files); see the module docstring.
+    """
 
     recording: np.ndarray  # (W,) int64, position in the recording list
     end_frame: np.ndarray  # (W,) int64
     ttc_s: np.ndarray  # (W,) float32, NaN where no target
     num_frames: int
     frame_stride: int
+    observed_s: np.ndarray | None = None  # (W,) float32
+    horizon_s: float = HORIZON_S
+
+    def __post_init__(self) -> None:
+        if self.observed_s is None:
+            full = np.full(len(self.end_frame), self.horizon_s, dtype=np.float32)
+            object.__setattr__(self, "observed_s", full)
+
+    @property
+    def event(self) -> np.ndarray:
+        """(W,) bool: a near collision within the horizon."""
+        return ~np.isnan(self.ttc_s)
+
+    @property
+    def event_free(self) -> np.ndarray:
+        """(W,) bool: no near collision in a fully seen horizon."""
+        return ~self.event & (self.observed_s >= np.float32(self.horizon_s) - 1e-6)
+
+    @property
+    def censored(self) -> np.ndarray:
+        """(W,) bool: no near collision in the labels seen, and the recording ended first."""
+        return ~self.event & ~self.event_free
 
     def __len__(self) -> int:
         return len(self.end_frame)
@@ -75,6 +121,8 @@ class WindowIndex:
             self.ttc_s[mask],
             self.num_frames,
             self.frame_stride,
+            self.observed_s[mask],
+            self.horizon_s,
         )
 
     def histogram(
@@ -112,21 +160,25 @@ def build_windows(
             f"{num_frames}, {frame_stride}, {window_step}"
         )
     history = (num_frames - 1) * frame_stride
-    recs, ends, targets = [], [], []
+    recs, ends, targets, observed = [], [], [], []
     for r, rec_labels in enumerate(labels):
         ttc = ttc_targets(rec_labels, horizon_s=horizon_s, fps=fps)
+        seen = observed_seconds(len(ttc), horizon_s=horizon_s, fps=fps)
         end = np.arange(history, len(ttc), window_step, dtype=np.int64)
         if with_targets_only:
             end = end[~np.isnan(ttc[end])]
         recs.append(np.full(len(end), r, dtype=np.int64))
         ends.append(end)
         targets.append(ttc[end])
+        observed.append(seen[end])
     return WindowIndex(
         _concat(recs, np.int64),
         _concat(ends, np.int64),
         _concat(targets, np.float32),
         num_frames,
         frame_stride,
+        _concat(observed, np.float32),
+        int(round(horizon_s * fps)) / float(fps),  # the horizon on the label grid
     )
 
 
