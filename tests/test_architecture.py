@@ -16,6 +16,7 @@ ALLOWED = {
     "cache": set(),
     "registry": set(),
     "metrics": set(),
+    "event_metrics": set(),
     "callbacks": set(),
     "models": {"registry", "task"},
     "data": {"task", "cache"},
@@ -23,8 +24,8 @@ ALLOWED = {
     "annotate": {"data", "task", "cache"},
     "convert": {"models", "registry", "task"},
     "zoo": {"models", "registry", "task", "cache"},  # models: lazily, when a file is loaded
-    "module": {"models", "metrics", "registry", "task"},
-    "baselines": {"data", "metrics", "task", "cache"},
+    "module": {"models", "metrics", "event_metrics", "registry", "task"},
+    "baselines": {"data", "metrics", "event_metrics", "task", "cache"},
     "publish": {
         "__init__",
         "module",
@@ -36,6 +37,7 @@ ALLOWED = {
         "data",
         "models",
         "metrics",
+        "event_metrics",
         "registry",
         "task",
         "cache",

@@ -4,11 +4,13 @@ target mean (from the data at setup, from weights, or given), ``init_weights`` a
 import inspect
 
 import lightning as L
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import load_file, save_file
 
 import ttczoo.zoo
+from tests.conftest import write_tiny_recording
 from ttczoo.data.datamodule import ClipDataModule
 from ttczoo.data.sources import Recordings
 from ttczoo.models import create_model
@@ -180,3 +182,159 @@ def test_bins_cover_the_wired_horizon_and_buckets_follow_it():
     assert module.bucket_edges == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
     with pytest.raises(TypeError, match="'horizon_s' are wired from the other parts"):
         create_model("resnet8", "pool", "bins", num_frames=1, head_args={"horizon_s": 3.0})
+
+
+# --- windows without a near collision, detection, calibration --------------------------------
+
+
+@pytest.fixture
+def mixed_recordings(tmp_path):
+    """Six recordings of 140 frames, each with event, event-free and censored windows: near
+    collisions at frames 30-33 and 130-133 (shifted by the recording's number)."""
+    root = tmp_path / "mixed"
+    for r in range(6):
+        labels = np.zeros(140, dtype=np.uint8)
+        labels[[30 + r, 31 + r, 130 - r, 131 - r]] = 1
+        write_tiny_recording(root / f"rec_{r:02d}", labels, seed=r, stereo=False)
+    return root
+
+
+def _hazard_data(recordings, **kwargs) -> ClipDataModule:
+    return ClipDataModule(
+        Recordings(str(recordings)),
+        num_frames=1,
+        batch_size=16,
+        event_free_windows=True,
+        stereo=False,
+        **kwargs,
+    )
+
+
+def test_heads_without_censoring_train_on_the_event_windows_of_a_mixed_batch():
+    model = _tiny("regression", target_mean=2.0)
+    batch = {
+        "clip": torch.randint(0, 255, (4, 1, 3, 16, 16), dtype=torch.uint8),
+        "ttc_s": torch.tensor([1.0, float("nan"), 3.0, float("nan")]),
+        "observed_s": torch.tensor([6.0, 6.0, 6.0, 2.0]),
+    }
+    model.eval()
+    prediction = model.net(batch["clip"])
+    events = torch.tensor([0, 2])
+    expected = model.net.head.loss(prediction[events], batch["ttc_s"][events] - 2.0)
+    torch.testing.assert_close(model._loss(prediction, batch), expected)
+    none = {**batch, "ttc_s": torch.full((4,), float("nan"))}
+    loss = model._loss(prediction, none)
+    assert loss.item() == 0.0 and loss.requires_grad  # a batch with nothing to regress on
+
+
+def test_a_hazard_model_is_scored_as_a_detector_and_keeps_what_validation_fitted(
+    mixed_recordings, tmp_path, capsys
+):
+    data = _hazard_data(mixed_recordings)
+    model = _tiny("hazard")
+    trainer = L.Trainer(
+        accelerator="cpu",
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        max_epochs=1,
+        limit_train_batches=3,
+        default_root_dir=tmp_path,
+    )
+    trainer.fit(model, datamodule=data)
+    # Validation chose the alarm threshold and the calibrated interval level.
+    assert 0.0 <= model.event_threshold <= 1.0 and 0.0 < model.calibrated_level <= 1.0
+    results = trainer.test(model, datamodule=data, verbose=False)[0]
+    out = capsys.readouterr().out
+    assert "near-collision detection" in out and "false alarms per minute" in out
+    assert "chosen on validation for 95% recall" in out and "concordance index" in out
+    assert 0.0 <= results["test/auroc"] <= 1.0 and "test/calibrated_coverage" in results
+    events = model.test_results["events"]
+    assert events["positives"] > 0 and events["negatives"] > 0
+    assert events["threshold"] == pytest.approx(model.event_threshold)  # validation's, not test's
+    # The checkpoint carries both; a fresh module restored from it uses them as given.
+    path = tmp_path / "m.ckpt"
+    trainer.save_checkpoint(path)
+    hparams = torch.load(path, map_location="cpu", weights_only=True)["hyper_parameters"]
+    assert hparams["event_threshold"] == pytest.approx(model.event_threshold)
+    assert hparams["calibrated_level"] == pytest.approx(model.calibrated_level)
+    restored = TTCModule.load_from_checkpoint(path)
+    assert restored.event_threshold == pytest.approx(model.event_threshold)
+    assert restored.calibrated_level == pytest.approx(model.calibrated_level)
+
+
+def test_given_values_serve_test_until_a_validation_refits_them(mixed_recordings, capsys):
+    data = _hazard_data(mixed_recordings)
+    model = _tiny("hazard", event_threshold=0.25, calibrated_level=0.8)
+    trainer = _trainer(max_steps=1, limit_val_batches=0)
+    trainer.fit(model, datamodule=data)  # no validation: nothing refitted
+    trainer.test(model, datamodule=data, verbose=False)
+    events = model.test_results["events"]
+    assert events["threshold"] == 0.25 and events["interval_calibrated_level"] == 0.8
+    assert events["interval_coverage_calibrated"] <= events["interval_coverage"]  # 0.8 < 0.9
+    _trainer().validate(model, datamodule=data, verbose=False)
+    assert model.event_threshold != 0.25 and model.calibrated_level != 0.8
+
+
+def test_predict_gives_event_probability_and_the_calibrated_interval(mixed_recordings):
+    data = _hazard_data(mixed_recordings)
+    model = _tiny("hazard", target_mean=2.0, calibrated_level=0.5).eval()
+    batch = next(iter(data.val_dataloader()))
+    out = model.predict_step(batch, 0)
+    assert {"p_event", "ttc_lo", "ttc_hi", "ttc_s_pred"} <= set(out)
+    assert ((out["p_event"] >= 0) & (out["p_event"] <= 1)).all()
+    assert (out["ttc_lo"] <= out["ttc_hi"]).all() and (out["ttc_hi"] <= 6.0).all()
+    prediction = model.net(batch["clip"])
+    lo, hi = model.net.head.interval(prediction, 0.5)  # the calibrated level, not 0.9
+    torch.testing.assert_close(out["ttc_lo"], (lo + 2.0).clamp(0, 6))
+    plain = _tiny("regression", target_mean=2.0).eval().predict_step(batch, 0)
+    assert not {"p_event", "ttc_lo", "ttc_hi"} & set(plain)
+
+
+def test_interval_level_and_target_recall_are_checked():
+    with pytest.raises(ValueError, match="target_recall"):
+        _tiny("hazard", target_recall=1.5)
+    with pytest.raises(ValueError, match="calibrated_level"):
+        _tiny("gaussian", calibrated_level=0.0)
+
+
+def test_the_sanity_check_refits_nothing(mixed_recordings):
+    data = _hazard_data(mixed_recordings)
+    model = _tiny("hazard", event_threshold=0.25, calibrated_level=0.8)
+    # Lightning's two-batch sanity check runs; no real validation follows in one epoch.
+    trainer = _trainer(
+        max_epochs=1, limit_train_batches=1, check_val_every_n_epoch=2, num_sanity_val_steps=2
+    )
+    trainer.fit(model, datamodule=data)
+    assert model.event_threshold == 0.25 and model.calibrated_level == 0.8
+
+
+def test_validation_logs_what_it_fitted(mixed_recordings):
+    data = _hazard_data(mixed_recordings)
+    model = _tiny("hazard")
+    trainer = _trainer(max_epochs=1, limit_train_batches=1, num_sanity_val_steps=0)
+    trainer.fit(model, datamodule=data)
+    logged = trainer.callback_metrics
+    assert float(logged["val/calibrated_level"]) == pytest.approx(model.calibrated_level)
+    assert float(logged["val/event_threshold"]) == pytest.approx(model.event_threshold)
+
+
+def test_a_restored_checkpoint_brings_its_own_fitted_values_even_none():
+    model = _tiny("hazard", event_threshold=0.25, calibrated_level=0.8)
+    # `test --ckpt_path best`: the best epoch's values, not those the module holds now
+    model.on_load_checkpoint(
+        {"hyper_parameters": {"event_threshold": None, "calibrated_level": 0.7}}
+    )
+    assert model.event_threshold is None and model.calibrated_level == 0.7
+    model.on_load_checkpoint({"hyper_parameters": {"event_threshold": 0.4}})
+    assert model.event_threshold == 0.4 and model.calibrated_level == 0.7  # absent: kept
+
+
+def test_a_diverged_net_ends_with_nan_not_a_crash(mixed_recordings):
+    data = _hazard_data(mixed_recordings)
+    model = _tiny("gaussian", target_mean=2.0)
+    with torch.no_grad():
+        model.net.head.layers[4].weight.fill_(float("nan"))
+    results = _trainer().validate(model, datamodule=data, verbose=False)[0]
+    assert results["val/mae"] != results["val/mae"]  # NaN, said as such
+    assert model.calibrated_level is None  # nothing fitted from it

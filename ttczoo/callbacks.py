@@ -10,14 +10,21 @@ import torch
 from lightning.pytorch.callbacks import BasePredictionWriter
 from lightning.pytorch.utilities import rank_zero_info
 
-__all__ = ["PredictionCSVWriter"]
+__all__ = ["OPTIONAL_COLUMNS", "PredictionCSVWriter"]
+
+#: Columns every predictions.csv has, empty for a model without that output, and their format.
+OPTIONAL_COLUMNS = {"p_event": ".6f", "ttc_lo": ".3f", "ttc_hi": ".3f", "observed_s": ".4f"}
 
 
 class PredictionCSVWriter(BasePredictionWriter):
     """After `predict`, writes ``predictions.csv``.
 
-    Columns: recording, end_frame, ttc_s_pred, ttc_s (empty without target) and, for heads that
-    give one, ttc_s_var (the predicted variance, s²).
+    Columns: recording, end_frame, ttc_s_pred, ttc_s (the true TTC, empty without target); for
+    heads that give one, ttc_s_var (the predicted variance, s²); then always p_event (P(near
+    collision within the horizon), empty for heads without an event output) and ttc_lo, ttc_hi
+    (the calibrated central interval, seconds, empty for heads without one) and observed_s (the
+    seconds of labels the window's horizon covers: with ttc_s empty, 6 means event-free and less
+    means censored by the end of the recording).
 
     Args:
         output: file to write; default ``<run folder>/predictions.csv``.
@@ -47,6 +54,7 @@ class PredictionCSVWriter(BasePredictionWriter):
             writer.writerow(
                 ["recording", "end_frame", "ttc_s_pred", "ttc_s"]
                 + (["ttc_s_var"] if with_var else [])
+                + list(OPTIONAL_COLUMNS)
             )
             for batch in batches:
                 cols = {k: torch.as_tensor(v).cpu().tolist() for k, v in batch.items()}
@@ -60,5 +68,9 @@ class PredictionCSVWriter(BasePredictionWriter):
                     ]
                     if with_var:
                         row.append(f"{cols['ttc_s_var'][i]:.4f}")
+                    row += [
+                        f"{cols[k][i]:{fmt}}" if k in cols else ""
+                        for k, fmt in OPTIONAL_COLUMNS.items()
+                    ]
                     writer.writerow(row)
         rank_zero_info(f"predictions written to {path}")

@@ -3,6 +3,13 @@
 batch["clip"] uint8 (B,T,3,H,W) ──net.preprocess (on device)──► TTCNet ──► prediction
 loss = head.loss(prediction, ttc_s − target_mean);   seconds = clamp(net.seconds(pred), 0, horizon)
 
+Batches may hold windows without a near collision (``data.event_free_windows``): a time-to-event
+head (``censored``) trains on all of them with their ``observed_s``; other heads train on the
+event windows of the batch only. The MAE is always scored on event windows. Heads with an event
+output are also scored as detectors (AUROC, AP, false alarms per minute at the threshold chosen
+on validation), every head by a concordance index, and heads with an interval by its coverage
+before and after the calibration fitted on validation.
+
 The net's input (image size, channels, normalisation) is its backbone's; the data module serves
 windows of ``num_frames`` frames over ``horizon_s`` (the command line links both from here). The
 target mean comes from the weights (``init_weights``, a checkpoint) or, when there are none, from
@@ -20,6 +27,12 @@ import torch
 from lightning.pytorch.cli import LRSchedulerCallable, OptimizerCallable
 from torchmetrics import MeanMetric
 
+from ttczoo.event_metrics import (
+    ConcordanceIndex,
+    EventDetection,
+    IntervalScores,
+    format_event_table,
+)
 from ttczoo.metrics import HorizonMAE, format_bucket_table, whole_second_edges
 from ttczoo.models import TTCNet, create_model
 from ttczoo.task import HORIZON_S
@@ -56,6 +69,15 @@ class TTCModule(L.LightningModule):
             architecture exactly. Fine-tune it with ``fit`` or evaluate it with ``test``.
         bucket_edges: horizon buckets of the reported MAE, seconds (default: whole seconds up to
             the horizon).
+        interval_level: level of the predicted central interval (heads with ``has_variance``).
+        calibrated_level: the nominal level whose intervals cover ``interval_level`` of the
+            validation targets (split-conformal). Every validation pass (``fit``,
+            ``validate``) refits it and the checkpoint saves it; ``test`` and ``predict`` use
+            it (None: the nominal ``interval_level``). A zoo entry brings its own.
+        event_threshold: P(near collision) at or above which a window raises an alarm (heads
+            with ``has_event``): the highest threshold that still catches ``target_recall`` of
+            the validation near collisions, refitted and saved like ``calibrated_level``.
+        target_recall: share of validation near collisions the chosen threshold must catch.
         optimizer: optimiser factory; the paper's SGD with lr 0.001 by default.
         lr_scheduler: optional scheduler factory (stepped per epoch, monitoring val/mae).
     """
@@ -73,6 +95,10 @@ class TTCModule(L.LightningModule):
         target_mean: float | None = None,
         init_weights: str | None = None,
         bucket_edges: Sequence[float] | None = None,
+        interval_level: float = 0.9,
+        calibrated_level: float | None = None,
+        event_threshold: float | None = None,
+        target_recall: float = 0.95,
         optimizer: OptimizerCallable = torch.optim.SGD,
         lr_scheduler: LRSchedulerCallable | None = None,
     ) -> None:
@@ -106,11 +132,29 @@ class TTCModule(L.LightningModule):
         self.val_metric = HorizonMAE(self.bucket_edges)
         self.test_metric = HorizonMAE(self.bucket_edges)
         self.test_baseline = HorizonMAE(self.bucket_edges)
+        for name, value in (("interval_level", interval_level), ("target_recall", target_recall)):
+            if not 0.0 < value < 1.0:
+                raise ValueError(f"model.{name} must be in (0, 1), got {value}")
+        if calibrated_level is not None and not 0.0 < calibrated_level <= 1.0:
+            raise ValueError(f"model.calibrated_level must be in (0, 1], got {calibrated_level}")
+        if event_threshold is not None and not 0.0 <= event_threshold <= 1.0:
+            raise ValueError(f"model.event_threshold must be in [0, 1], got {event_threshold}")
         # Heads that say how sure they are (gaussian, bins) also get NLL and interval coverage.
-        self.interval_level = 0.9
-        if self.net.head.has_variance:
+        self.interval_level = float(interval_level)
+        # Fitted on validation; given values serve test and predict until a validation refits.
+        self.calibrated_level = calibrated_level
+        self.event_threshold = event_threshold
+        self._threshold_given = event_threshold is not None  # for the test printout
+        head = self.net.head
+        if head.has_variance:
             self.val_nll, self.test_nll = MeanMetric(), MeanMetric()
             self.val_coverage, self.test_coverage = MeanMetric(), MeanMetric()
+            self.val_scores = IntervalScores(level=self.interval_level)
+            self.test_scores = IntervalScores(level=self.interval_level)
+        if head.has_event:
+            self.val_events = EventDetection(horizon_s=horizon_s, target_recall=target_recall)
+            self.test_events = EventDetection(horizon_s=horizon_s, target_recall=target_recall)
+        self.val_concordance, self.test_concordance = ConcordanceIndex(), ConcordanceIndex()
 
     def setup(self, stage: str) -> None:
         # After prepare_data, so the data exists; a checkpoint restored after this overrides it.
@@ -118,6 +162,9 @@ class TTCModule(L.LightningModule):
         if not self._target_mean_set and datamodule is not None:
             self.net.set_target_mean(datamodule.target_mean)
             self._target_mean_set = True
+        fps = getattr(datamodule, "fps", None)
+        if fps is not None and self.net.head.has_event:  # false alarms per minute need it
+            self.val_events.fps = self.test_events.fps = float(fps)
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         # The weights are in the checkpoint: rebuilding it needs neither the files they started
@@ -126,6 +173,18 @@ class TTCModule(L.LightningModule):
         if isinstance(hparams, dict):
             hparams.update(without_weight_files(hparams))
             hparams["target_mean"] = self.target_mean
+            # What validation fitted travels with the weights it was fitted for.
+            hparams["calibrated_level"] = self.calibrated_level
+            hparams["event_threshold"] = self.event_threshold
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        # `test --ckpt_path best` restores the best epoch's fitted values, not the last epoch's.
+        hparams = checkpoint.get("hyper_parameters") or {}
+        for key in ("calibrated_level", "event_threshold"):
+            if key in hparams:  # None too: that epoch's validation fitted none
+                value = hparams[key]
+                setattr(self, key, None if value is None else float(value))
+        self._threshold_given = False
 
     @property
     def target_mean(self) -> float:
@@ -138,14 +197,27 @@ class TTCModule(L.LightningModule):
     def seconds(self, prediction: torch.Tensor) -> torch.Tensor:
         return self.net.seconds(prediction).clamp(0.0, self.horizon_s)
 
+    def _loss(self, prediction: torch.Tensor, batch: dict) -> torch.Tensor:
+        head, target = self.net.head, batch["ttc_s"]
+        centred = target - self.net.target_mean
+        if head.censored:
+            return head.loss(prediction, centred, observed_s=batch.get("observed_s"))
+        event = ~torch.isnan(target)
+        if bool(event.all()):
+            return head.loss(prediction, centred)
+        if not bool(event.any()):
+            return prediction.sum() * 0.0  # no event in this batch: nothing to regress on
+        return head.loss(prediction[event], centred[event])
+
     def _step(self, batch: dict, stage: str, metric: HorizonMAE) -> torch.Tensor:
         prediction = self.net(batch["clip"])
         target = batch["ttc_s"]
-        loss = self.net.head.loss(prediction, target - self.net.target_mean)
-        metric.update(self.seconds(prediction), target)
+        loss = self._loss(prediction, batch)
+        seconds = self.seconds(prediction)
+        metric.update(seconds, target)
         batch_size = len(target)
-        if stage != "train" and self.net.head.has_variance:
-            self._update_uncertainty(stage, prediction, target - self.net.target_mean)
+        if stage != "train":
+            self._update_event_metrics(stage, prediction, seconds, batch)
         self.log(
             f"{stage}/loss",
             loss,
@@ -155,6 +227,34 @@ class TTCModule(L.LightningModule):
             on_epoch=True,
         )
         return loss
+
+    def _update_event_metrics(
+        self, stage: str, prediction: torch.Tensor, seconds: torch.Tensor, batch: dict
+    ) -> None:
+        head, target = self.net.head, batch["ttc_s"]
+        if not bool(torch.isfinite(prediction).all()):
+            return  # a diverged net: its MAE says so (NaN); these scores would only crash
+        event = ~torch.isnan(target)
+        observed = batch.get("observed_s", torch.full_like(target, self.horizon_s))
+        # Concordance: the predicted time (a time-to-event head's E[min(T, horizon)]) against
+        # the true one, censored at what the labels show.
+        risk = head.restricted_mean_s(prediction) if head.has_event else seconds
+        time_s = torch.where(event, target, observed)
+        getattr(self, f"{stage}_concordance").update(risk, time_s, event)
+        if head.has_event:
+            getattr(self, f"{stage}_events").update(
+                head.event_probability(prediction),
+                target,
+                observed,
+                batch["recording"],
+                batch["end_frame"],
+            )
+        if head.has_variance:
+            centred = target[event] - self.net.target_mean
+            if bool(event.any()):
+                self._update_uncertainty(stage, prediction[event], centred)
+            # every batch, empty or not, so every DDP rank computes (and syncs) alike
+            getattr(self, f"{stage}_scores").update(head.interval_score(prediction[event], centred))
 
     def _update_uncertainty(
         self, stage: str, prediction: torch.Tensor, centred: torch.Tensor
@@ -193,16 +293,34 @@ class TTCModule(L.LightningModule):
         constant = torch.full_like(batch["ttc_s"], self.target_mean).clamp(0.0, self.horizon_s)
         self.test_baseline.update(constant, batch["ttc_s"])
 
+    @property
+    def predict_level(self) -> float:
+        """Nominal level of the intervals ``predict`` writes: the calibrated one when fitted."""
+        return self.calibrated_level if self.calibrated_level is not None else self.interval_level
+
+    def interval_seconds(self, prediction: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The (calibrated) ``interval_level`` interval in seconds, clamped to the horizon."""
+        head, mean = self.net.head, self.net.target_mean
+        level = min(self.predict_level, 1.0 - 1e-6)  # a level of 1 is the widest finite one
+        lo, hi = head.interval(prediction, level)
+        return (lo + mean).clamp(0.0, self.horizon_s), (hi + mean).clamp(0.0, self.horizon_s)
+
     def predict_step(self, batch: dict, batch_idx: int) -> dict[str, torch.Tensor]:
         prediction = self.net(batch["clip"])
+        head = self.net.head
         out = {
             "ttc_s_pred": self.seconds(prediction),
             "ttc_s": batch["ttc_s"],
             "recording": batch["recording"],
             "end_frame": batch["end_frame"],
         }
-        if self.net.head.has_variance:
-            out["ttc_s_var"] = self.net.head.variance(prediction)
+        if "observed_s" in batch:
+            out["observed_s"] = batch["observed_s"]
+        if head.has_variance:
+            out["ttc_s_var"] = head.variance(prediction)
+            out["ttc_lo"], out["ttc_hi"] = self.interval_seconds(prediction)
+        if head.has_event:
+            out["p_event"] = head.event_probability(prediction)
         return out
 
     def _log_metric(self, stage: str, metric: HorizonMAE) -> dict[str, float]:
@@ -221,26 +339,98 @@ class TTCModule(L.LightningModule):
     def on_train_epoch_end(self) -> None:
         self._log_metric("train", self.train_metric)
 
+    def _log_event_metrics(self, stage: str) -> dict[str, float]:
+        """Concordance, detection and interval calibration of ``stage`` (keys as
+        :func:`format_event_table` reads them); validation refits the calibrated level and the
+        alarm threshold (not Lightning's two-batch sanity check, nor from non-finite results)."""
+        head, out = self.net.head, {}
+        metrics = [getattr(self, f"{stage}_concordance")]
+        metrics += [getattr(self, f"{stage}_scores")] if head.has_variance else []
+        metrics += [getattr(self, f"{stage}_events")] if head.has_event else []
+        if self._trainer is not None and self.trainer.sanity_checking:
+            for metric in metrics:
+                metric.reset()
+            return out
+        refit = stage == "val"
+        concordance = metrics[0]
+        if concordance.update_count:
+            out["c_index"] = float(concordance.compute())
+            self.log(f"{stage}/concordance", out["c_index"])
+        if head.has_variance:
+            scores = getattr(self, f"{stage}_scores")
+            # Validation fits the level (its own coverage there is the target by construction);
+            # test reports the coverage at the level validation fitted.
+            scores.calibrated_level = None if refit else self.calibrated_level
+            if scores.update_count:
+                results = scores.compute()
+                level = results["calibrated_level"]
+                if refit and level == level:
+                    self.calibrated_level = float(level)
+                    self.log("val/calibrated_level", self.calibrated_level)
+                results["calibrated_level"] = self.calibrated_level  # the one applied
+                out.update({f"interval_{k}": v for k, v in results.items() if v is not None})
+                if "coverage_calibrated" in results:
+                    self.log(f"{stage}/calibrated_coverage", results["coverage_calibrated"])
+        if head.has_event:
+            events = getattr(self, f"{stage}_events")
+            events.threshold = None if refit else self.event_threshold
+            if events.update_count:
+                results = events.compute()
+                if refit:
+                    # No validation positives: no threshold, rather than another epoch's.
+                    fitted = results["threshold"]
+                    self.event_threshold = float(fitted) if fitted == fitted else None
+                    self._threshold_given = False
+                    if self.event_threshold is not None:
+                        self.log("val/event_threshold", self.event_threshold)
+                out.update(results)
+                for key in ("auroc", "average_precision", "false_alarms_per_min", "recall"):
+                    if results[key] == results[key]:  # NaN: a class is missing
+                        self.log(f"{stage}/{key}", results[key])
+        for metric in metrics:
+            metric.reset()
+        return out
+
     def on_validation_epoch_end(self) -> None:
         self._log_metric("val", self.val_metric)
         self._log_uncertainty("val")
+        self._log_event_metrics("val")
 
     def on_test_epoch_end(self) -> None:
         results = self._log_metric("test", self.test_metric)
         uncertainty = self._log_uncertainty("test")
+        events = self._log_event_metrics("test")
         baseline = self.test_baseline.compute()
         self.test_baseline.reset()
         if results["count"] == 0:
             return
         self.log("test/baseline_mae", baseline["mae"])
         self.log("test/baseline_std", baseline["std"])
-        self.test_results = {"model": results, "constant_baseline": baseline, **uncertainty}
+        self.test_results = {
+            "model": results,
+            "constant_baseline": baseline,
+            **uncertainty,
+            "events": events,
+        }
         table = format_bucket_table(results, self.bucket_edges, baseline)
         if uncertainty:
             table += (
                 f"\nuncertainty: NLL {uncertainty['nll']:.3f}, "
                 f"{self.interval_level:.0%} interval covers "
                 f"{uncertainty['coverage']:.1%} of targets"
+            )
+        if events:
+            recall = f"{self.hparams.target_recall:.0%} recall"
+            if self.event_threshold is None:  # nothing validated it: say where it came from
+                note = f"no validation threshold saved: chosen on this split for {recall}"
+            else:
+                note = (
+                    "the model's own, model.event_threshold"
+                    if self._threshold_given
+                    else f"chosen on validation for {recall}"
+                )
+            table += "\n" + format_event_table(
+                events, horizon_s=self.horizon_s, threshold_note=note
             )
         self.print(
             "\nTime to near-collision, test split (MAE by horizon bucket of the true TTC)\n" + table

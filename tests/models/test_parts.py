@@ -232,3 +232,38 @@ def test_variance_and_interval_follow_has_variance(name: str) -> None:
     assert (head.seconds(prediction) <= hi).all()
     with pytest.raises(ValueError, match=r"level must be in \(0, 1\)"):
         head.interval(prediction, level=1.0)
+
+
+@pytest.mark.parametrize("name", HEADS.names())
+def test_interval_score_event_and_censoring_follow_the_flags(name: str) -> None:
+    head = HEADS.build(name, 10).eval()
+    assert all(isinstance(f, bool) for f in (head.has_variance, head.has_event, head.censored))
+    prediction = head(torch.randn(4, 10))
+    target = torch.tensor([0.3, 1.5, 3.0, 5.9])  # TTCs in the task's range (target_mean 0)
+    if head.has_variance:
+        score = head.interval_score(prediction, target)
+        assert score.shape == (4,) and ((score >= 0) & (score <= 1)).all()
+        for row, s in enumerate(score.tolist()):  # the smallest level holding the target
+            t = target[row].item()
+            lo, hi = head.interval(prediction[row : row + 1], level=min(s + 1e-4, 1 - 1e-6))
+            assert lo.item() - 1e-6 <= t <= hi.item() + 1e-6 or s > 1 - 1e-4
+            if s > 1e-3:
+                lo, hi = head.interval(prediction[row : row + 1], level=s - 1e-3)
+                assert not lo.item() - 1e-6 <= t <= hi.item() + 1e-6
+    else:
+        with pytest.raises(NotImplementedError, match="has_variance is False"):
+            head.interval_score(prediction, target)
+    if head.has_event:
+        p = head.event_probability(prediction)
+        assert p.shape == (4,) and ((p >= 0) & (p <= 1)).all()
+    else:
+        with pytest.raises(NotImplementedError, match="has_event is False"):
+            head.event_probability(prediction)
+    if head.censored:  # windows without a near collision (NaN) train it too
+        features = torch.randn(4, 10, requires_grad=True)
+        nan = float("nan")
+        loss = head.train().loss(
+            head(features), torch.tensor([0.0, nan, nan, 1.0]), torch.tensor([6.0, 6.0, 2.0, 0.0])
+        )
+        loss.backward()
+        assert loss.ndim == 0 and torch.isfinite(loss) and torch.isfinite(features.grad).all()
