@@ -346,6 +346,13 @@ def test_gaussian_entry_reports_interval_coverage(run, tmp_path) -> None:
     metrics = manifest.metrics
     assert manifest.model["head"] == "gaussian"
     assert 0.0 <= metrics["coverage90"] <= 1.0 and metrics["nll"] == metrics["nll"]
+    # validation fitted the interval level; the test figures report it applied
+    assert 0.0 < manifest.model["calibrated_level"] <= 1.0
+    assert 0.0 <= metrics["coverage90_calibrated"] <= 1.0
+    assert "event_threshold" not in manifest.model and "detection" not in metrics
+    assert ttczoo.zoo.entry_config(manifest)["model"]["calibrated_level"] == pytest.approx(
+        manifest.model["calibrated_level"]
+    )
     validate(manifest.data)
 
 
@@ -408,18 +415,7 @@ def test_an_entry_on_a_benchmark_states_its_baselines_and_held_out_style(
 ) -> None:
     """Beside its test MAE a benchmark entry's manifest holds its train and val MAE, the
     tracking baselines on the same windows and the MAE on the held-out style."""
-    import dataclasses
-
-    from ttczoo.world import SyntheticWorld
-    from ttczoo.world.benchmark import BENCHMARKS, DataBenchmark
-
-    world = SyntheticWorld(**TINY_WORLD)
-    world.generate(workers=1, progress=False)  # into this test's TTCZOO_HOME, in-process
-    bench = DataBenchmark(
-        "tiny-synth", 1, dataclasses.replace(world, val_fraction=0.2, test_fraction=0.3),
-        world.version, held_out=dataclasses.replace(world, val_fraction=0.0, test_fraction=0.0),
-    )  # fmt: skip
-    monkeypatch.setitem(BENCHMARKS, bench.label, bench)
+    _tiny_benchmark(monkeypatch)
     manifest = add_checkpoint(
         _world_checkpoint(run, tmp_path / "world.ckpt"), name="resnet8_concat3.bench",
         description="tiny", licence="MIT",
@@ -431,6 +427,77 @@ def test_an_entry_on_a_benchmark_states_its_baselines_and_held_out_style(
     assert m["train_samples"] > 0 and m["train_mae_s"] > 0 and m["val_mae_s"] > 0
     # the held-out world is every recording of the same tiny world: more windows than test
     assert m["held_out"]["samples"] > m["samples"] and m["held_out"]["mae_s"] > 0
+
+
+def _tiny_benchmark(monkeypatch, **world_args):
+    """A tiny world (``TINY_WORLD`` updated by ``world_args``) registered as benchmark
+    ``tiny-synth@1``, with a held-out style."""
+    import dataclasses
+
+    from ttczoo.world import SyntheticWorld
+    from ttczoo.world.benchmark import BENCHMARKS, DataBenchmark
+
+    world = SyntheticWorld(**{**TINY_WORLD, **world_args})
+    world.generate(workers=1, progress=False)  # into this test's TTCZOO_HOME, in-process
+    bench = DataBenchmark(
+        "tiny-synth", 1, dataclasses.replace(world, val_fraction=0.2, test_fraction=0.3),
+        world.version, held_out=dataclasses.replace(world, val_fraction=0.0, test_fraction=0.0),
+    )  # fmt: skip
+    monkeypatch.setitem(BENCHMARKS, bench.label, bench)
+    return bench
+
+
+def test_a_hazard_entry_is_published_as_a_detector_and_recalibrates_to_the_same(
+    run, tmp_path, monkeypatch
+) -> None:
+    """A time-to-event entry's manifest holds its alarm threshold and calibrated level, fitted
+    on validation, and its detection figures; ``zoo calibrate`` refits them to the same values
+    and leaves the weights alone."""
+    from ttczoo.publish import calibrate_entry
+
+    # Recordings long enough, and encounters rare enough, for windows where nobody comes near.
+    _tiny_benchmark(monkeypatch, num_recordings=10, duration_s=10.0, encounter_rate_hz=0.4)
+    hp = torch.load(run.ckpt, map_location="cpu", weights_only=True)["hyper_parameters"]
+    torch.manual_seed(0)
+    net = create_model(
+        hp["backbone"], hp["fuser"], "hazard", num_frames=hp["num_frames"],
+        backbone_args=hp["backbone_args"], head_args=hp["head_args"],
+        target_mean=hp["target_mean"],
+    )  # fmt: skip
+    ckpt = derived_checkpoint(
+        _world_checkpoint(run, tmp_path / "world.ckpt"),
+        tmp_path / "hazard.ckpt",
+        hp={"head": "hazard"},
+        dm_hp={"event_free_windows": True},
+        state={f"net.{k}": v for k, v in net.state_dict().items()},
+    )
+    name = "resnet8_concat3_hazard.bench"
+    manifest = add_checkpoint(
+        ckpt, name=name, description="tiny hazard", licence="MIT", citation="the test",
+        zoo_dir=tmp_path / "zoo", benchmark="tiny-synth", progress=False,
+    )  # fmt: skip
+    model, m = manifest.model, manifest.metrics
+    assert 0.0 <= model["event_threshold"] <= 1.0 and 0.0 < model["calibrated_level"] <= 1.0
+    detection = m["detection"]
+    assert detection["event_windows"] == m["samples"] and detection["event_free_windows"] > 0
+    assert 0.0 <= detection["auroc"] <= 1.0 and detection["false_alarms_per_min"] >= 0
+    assert 0.0 <= m["concordance"] <= 1.0 and 0.0 <= m["coverage90_calibrated"] <= 1.0
+    # Drop the fitted values; calibrate refits them from the same validation split.
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", str(tmp_path / "zoo"))
+    data = yaml.safe_load(manifest.source.read_text())
+    for key in ("event_threshold", "calibrated_level"):
+        del data["model"][key]
+    manifest.source.write_text(yaml.safe_dump(data, sort_keys=False))
+    weights = manifest.source.parent / manifest.file["path"]
+    sha = sha256_file(weights)
+    again = calibrate_entry(name, progress=False)
+    assert again.model["event_threshold"] == pytest.approx(model["event_threshold"])
+    assert again.model["calibrated_level"] == pytest.approx(model["calibrated_level"])
+    assert again.metrics["mae_s"] == m["mae_s"] and again.metrics["baselines"] == m["baselines"]
+    assert sha256_file(weights) == sha
+    monkeypatch.delenv("TTCZOO_ZOO_DIR")  # the shipped zoo: a regression head
+    with pytest.raises(ZooError, match="nothing to calibrate"):
+        calibrate_entry("resnet8_concat6.synth", benchmark="tiny-synth", progress=False)
 
 
 @pytest.mark.parametrize("damage", ["other head", "extra key"])

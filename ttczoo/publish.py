@@ -28,9 +28,11 @@ import ttczoo
 from ttczoo.task import FPS
 from ttczoo.zoo.core import (
     ARCHITECTURE_KEYS,
+    FITTED_KEYS,
     architecture_of,
     build_model,
     cached_file,
+    fitted_of,
     info,
     load_into,
     record_import,
@@ -42,6 +44,7 @@ from ttczoo.zoo.store import sha256_file
 
 __all__ = [
     "add_checkpoint",
+    "calibrate_entry",
     "evaluate_entry",
     "import_nearcollision",
     "save_safetensors",
@@ -175,6 +178,25 @@ def _metrics(results: dict[str, Any], data_label: str, edges) -> dict[str, Any]:
     if "coverage" in results:
         out["nll"] = _round(results["nll"])
         out["coverage90"] = _round(results["coverage"])
+    events = results.get("events") or {}
+    if "interval_coverage_calibrated" in events:
+        out["coverage90_calibrated"] = _round(events["interval_coverage_calibrated"])
+    if "c_index" in events:
+        out["concordance"] = _round(events["c_index"])
+    if "auroc" in events:
+        out["detection"] = {
+            "auroc": _round(events["auroc"]),
+            "average_precision": _round(events["average_precision"]),
+            "threshold": _round(events["threshold"]),
+            "recall": _round(events["recall"]),
+            "precision": _round(events["precision"]),
+            "false_alarms_per_min": _round(events["false_alarms_per_min"]),
+            "event_windows": int(events["positives"]),
+            "event_free_windows": int(events["negatives"]),
+            # Without a validation threshold the test picked its own (its recall is the target
+            # by construction); EventDetection's target_recall is NaN when it was given one.
+            "threshold_from": "test" if _round(events["target_recall"]) else "validation",
+        }
     return out
 
 
@@ -184,7 +206,7 @@ def _entry_module(manifest: Manifest, weights: Path):
     from ttczoo.zoo.core import load_state
 
     m = manifest.model
-    module = TTCModule(**architecture_of(m), target_mean=float(m["target_mean"]))
+    module = TTCModule(**architecture_of(m), **fitted_of(m), target_mean=float(m["target_mean"]))
     load_into(module.net, load_state(Path(weights), manifest.name), manifest, Path(weights))
     return module
 
@@ -222,6 +244,24 @@ def evaluate_entry(
     if results is None:
         raise ZooError(f"zoo entry {manifest.name!r}: the test split has no windows with a target")
     return results
+
+
+def fit_on_validation(
+    manifest: Manifest | dict[str, Any], weights: Path, datamodule, *, progress: bool = True
+) -> dict[str, float]:
+    """What validation fits for the net at ``weights``: its calibrated interval level and
+    alarm threshold (:data:`FITTED_KEYS`, those its head has); empty for a head with neither,
+    or without a validation split."""
+    manifest = manifest if isinstance(manifest, Manifest) else Manifest(manifest)
+    module = _entry_module(manifest, weights)
+    head = module.net.head
+    if not (head.has_variance or head.has_event) or not datamodule.split_names().get("val"):
+        return {}
+    _trainer(progress).validate(module, datamodule=datamodule, verbose=False)
+    fitted = {k: getattr(module, k) for k in FITTED_KEYS}
+    # Unrounded: the threshold is a validation score itself, and rounding it up could un-flag
+    # the positive that makes the recall (YAML floats round-trip exactly).
+    return {k: float(v) for k, v in fitted.items() if v is not None}
 
 
 def split_mae(
@@ -372,6 +412,10 @@ def add_checkpoint(
     edges = hp.get("bucket_edges") or whole_second_edges(float(hp["horizon_s"]))
     edges = [float(e) for e in edges]
     try:
+        # Calibration and threshold come from validation, then the test run uses them.
+        for key in FITTED_KEYS:
+            data["model"].pop(key, None)
+        data["model"].update(fit_on_validation(data, staged, datamodule, progress=progress))
         results = evaluate_entry(data, staged, datamodule, progress=progress)
         data["metrics"] = _metrics(results, _data_label(source), edges)
         data["metrics"].update(
@@ -383,6 +427,82 @@ def add_checkpoint(
         staged.unlink(missing_ok=True)
     write_manifest(data, manifest_path)
     return read_manifest(manifest_path)
+
+
+def calibrate_entry(
+    name: str,
+    *,
+    benchmark: str | None = None,
+    batch_size: int = 64,
+    num_workers: int = 0,
+    progress: bool = True,
+) -> Manifest:
+    """Fit a published entry's calibrated interval level and alarm threshold on its
+    benchmark's validation split, test it again and rewrite its manifest; the weights file is
+    untouched (its hash stays).
+
+    Args:
+        name: The entry; its head must give an interval or an event probability.
+        benchmark: Calibrate on this benchmark (default: the one its metrics name).
+        batch_size, num_workers: For the validation and test runs.
+
+    Raises:
+        ZooError: For an entry without a benchmark or with nothing to calibrate, or when the
+            test no longer reproduces the manifest's MAE (weights or data changed).
+    """
+    import copy
+
+    from ttczoo.data.datamodule import ClipDataModule
+    from ttczoo.metrics import whole_second_edges
+    from ttczoo.world import Benchmark
+    from ttczoo.zoo.core import entry_file
+
+    manifest = info(name)
+    label = benchmark or (manifest.metrics or {}).get("benchmark")
+    if manifest.kind != "ttcnet" or manifest.source is None:
+        raise ZooError(f"zoo entry {name!r}: only a whole TTCNet with a manifest file calibrates")
+    if label is None:
+        raise ZooError(f"zoo entry {name!r} names no benchmark in its metrics; pass benchmark=")
+    weights = entry_file(manifest, download=False)
+    head = _entry_module(manifest, weights).net.head
+    if not (head.has_variance or head.has_event):
+        raise ZooError(
+            f"zoo entry {name!r}: its {manifest.model['head']!r} head gives neither an interval "
+            "nor an event probability; there is nothing to calibrate"
+        )
+    datamodule = ClipDataModule(
+        Benchmark(label),
+        num_frames=manifest.num_frames,
+        frame_stride=int(manifest.input.get("frame_stride", 1)),
+        horizon_s=float(manifest.model["horizon_s"]),
+        fps=float(manifest.input.get("fps", FPS)),
+        batch_size=batch_size,
+        num_workers=num_workers,
+        event_free_windows=head.has_event,
+    )
+    data = copy.deepcopy(manifest.data)
+    for key in FITTED_KEYS:
+        data["model"].pop(key, None)
+    data["model"].update(fit_on_validation(data, weights, datamodule, progress=progress))
+    results = evaluate_entry(data, weights, datamodule, progress=progress)
+    edges = [float(e) for e in whole_second_edges(float(manifest.model["horizon_s"]))]
+    metrics = _metrics(results, label, edges)
+    old = copy.deepcopy(manifest.metrics or {})
+    if old.get("benchmark") == label and old.get("mae_s") is not None:
+        if abs(metrics["mae_s"] - old["mae_s"]) > 1e-3:
+            raise ZooError(
+                f"zoo entry {name!r}: the test gives MAE {metrics['mae_s']} s, not the manifest's "
+                f"{old['mae_s']} s; its weights or {label} changed, so the calibration is not "
+                "written"
+            )
+    if old.get("benchmark") == label:  # keep train/val MAE, baselines and held-out figures
+        for key in ("nll", "coverage90", "coverage90_calibrated", "concordance", "detection"):
+            old.pop(key, None)  # what this test measures, or no longer measures
+        metrics = {**old, **metrics}
+    data["metrics"] = metrics
+    validate(data, manifest.source)
+    write_manifest(data, manifest.source)
+    return read_manifest(manifest.source)
 
 
 def _reference_metrics(

@@ -19,6 +19,7 @@ model:
   target_mean: 2.723508
   horizon_s: 6.0
   parameters: 427506
+  calibrated_level: 0.949129
 input:
   image_size:
   - 64
@@ -77,3 +78,5 @@ metrics:
       samples: 5785
   nll: 1.5795
   coverage90: 0.847
+  coverage90_calibrated: 0.9068
+  concordance: 0.8018

@@ -34,6 +34,7 @@ from ttczoo.publish import save_safetensors
 from ttczoo.zoo import ZooError
 from ttczoo.zoo.core import (
     ARCHITECTURE_KEYS,
+    FITTED_KEYS,
     build_model,
     cached_file,
     entry_config,
@@ -623,7 +624,12 @@ def test_entry_config_is_the_architecture_and_its_weights(zoo) -> None:
 def test_every_shipped_ttcnet_is_a_config(name) -> None:
     model = entry_config(name)["model"]
     m = REPO_MANIFESTS[name].model
-    assert model == {**{k: m[k] for k in ARCHITECTURE_KEYS}, "init_weights": f"zoo:{name}"}
+    fitted = {k: m[k] for k in FITTED_KEYS if m.get(k) is not None}  # validation's, applied
+    assert model == {
+        **{k: m[k] for k in ARCHITECTURE_KEYS},
+        **fitted,
+        "init_weights": f"zoo:{name}",
+    }
     assert "target_mean" not in model and "parameters" not in model  # the weights say those
 
 

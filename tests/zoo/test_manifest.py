@@ -427,7 +427,13 @@ def test_format2_migrates_to_the_shipped_format3_manifest(name) -> None:
     assert old.migrated_from == 2
     shipped = read_manifest(REPO_ZOO / f"{name}.yaml")
     assert shipped.migrated_from is None
-    assert old.data == shipped.data
+    # What `zoo calibrate` added since (format 3 still): the fitted values and their figures.
+    later = copy.deepcopy(shipped.data)
+    for key in ("calibrated_level", "event_threshold"):
+        later["model"].pop(key, None)
+    for key in ("coverage90_calibrated", "concordance", "detection"):
+        later.get("metrics", {}).pop(key, None)
+    assert old.data == later
     assert list(old.data)[0] == "format_version"
     assert old.model["backbone_args"]["image_size"] == old.input["image_size"][0]
 

@@ -7,6 +7,8 @@ zoo get NAME                     fetch into $TTCZOO_HOME/zoo and verify (shipped
 zoo verify                       re-hash every shipped and cached file
 zoo add CKPT --name NAME ...     a run's checkpoint -> zoo/NAME.safetensors + manifest,
                                  metrics from a test run of the written file
+zoo calibrate NAME               fit the interval level and alarm threshold on validation,
+                                 re-test, rewrite the manifest (the weights stay)
 zoo import nearcollision FILE [--mean 2.98]   the paper's weights -> the cache
 zoo table [--write README.md | --check README.md]   the README's zoo table
 """
@@ -176,6 +178,59 @@ def add(
         f"test MAE {_seconds(m['mae_s'])} ± {_seconds(m.get('std_s'))} s on {m['benchmark']} "
         f"({m['samples']} windows)"
     )
+    _print_uncertainty(m)
+
+
+def _print_uncertainty(m: dict) -> None:
+    """The entry's interval coverage before/after calibration and its detection figures."""
+    if m.get("coverage90") is not None and m.get("coverage90_calibrated") is not None:
+        print(
+            f"90% interval covers {m['coverage90']:.1%} of test targets before calibration, "
+            f"{m['coverage90_calibrated']:.1%} after"
+        )
+    det = m.get("detection")
+    if det:
+        print(
+            f"near collision within the horizon: AUROC {_seconds(det['auroc'], 3)}, AP "
+            f"{_seconds(det['average_precision'], 3)}; at threshold {_seconds(det['threshold'], 3)}"
+            f" recall {_seconds(det['recall'], 3)}, {_seconds(det['false_alarms_per_min'], 2)} "
+            "false alarms per minute of event-free video"
+        )
+
+
+def calibrate(
+    name: str,
+    *,
+    benchmark: str | None = None,
+    batch_size: int = 64,
+    num_workers: int = 0,
+    no_progress: bool = False,
+) -> None:
+    """Fit an entry's calibrated 90 % interval and alarm threshold on validation; re-test.
+
+    The entry's weights stay as they are; its manifest gains ``model.calibrated_level`` and
+    ``model.event_threshold`` (where its head has them) and the test figures with them.
+
+    Args:
+        name: The entry (a gaussian, bins or hazard head).
+        benchmark: Calibrate on this benchmark's validation split (default: its own).
+        batch_size: Batch size of the runs.
+        num_workers: Loader workers.
+        no_progress: No progress bar.
+    """
+    from ttczoo.publish import calibrate_entry
+
+    manifest = calibrate_entry(
+        name,
+        benchmark=benchmark,
+        batch_size=batch_size,
+        num_workers=num_workers,
+        progress=not no_progress,
+    )
+    m = manifest.metrics
+    print(f"wrote {manifest.source}")
+    print(f"test MAE {_seconds(m['mae_s'])} s on {m['benchmark']} ({m['samples']} windows)")
+    _print_uncertainty(m)
 
 
 def import_nearcollision(file: Path, *, mean: float | None = None, name: str | None = None) -> None:
@@ -232,6 +287,7 @@ COMMANDS = {
     "get": get,
     "verify": verify,
     "add": add,
+    "calibrate": calibrate,
     "import": {"nearcollision": import_nearcollision},
     "table": table,
 }

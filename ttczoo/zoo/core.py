@@ -31,12 +31,14 @@ if TYPE_CHECKING:  # torch is imported when a file is loaded, so listing the zoo
 
 __all__ = [
     "ARCHITECTURE_KEYS",
+    "FITTED_KEYS",
     "architecture_of",
     "IMPORTED",
     "build_model",
     "cached_file",
     "entry_config",
     "entry_config_yaml",
+    "fitted_of",
     "entry_file",
     "get",
     "import_record",
@@ -63,6 +65,15 @@ ARCHITECTURE_KEYS = (
     "num_frames",
     "horizon_s",
 )
+
+#: A ttcnet manifest's model fields fitted on validation after training (TTCModule arguments
+#: too): the calibrated interval level and the alarm threshold, for heads that have them.
+FITTED_KEYS = ("calibrated_level", "event_threshold")
+
+
+def fitted_of(config: dict) -> dict:
+    """The fitted keywords (:data:`FITTED_KEYS`) a config holds, where set."""
+    return {k: config[k] for k in FITTED_KEYS if config.get(k) is not None}
 
 
 def architecture_of(config: dict) -> dict:
@@ -327,7 +338,7 @@ def entry_config(name: str | Manifest) -> dict:
             f"model.backbone_args: {{pretrained: zoo:{manifest.name}}}"
         )
     m = manifest.model
-    return {"model": {**architecture_of(m), "init_weights": f"zoo:{manifest.name}"}}
+    return {"model": {**architecture_of(m), **fitted_of(m), "init_weights": f"zoo:{manifest.name}"}}
 
 
 def entry_config_yaml(name: str | Manifest) -> str:

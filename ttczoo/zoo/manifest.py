@@ -7,14 +7,18 @@ A manifest says everything needed to rebuild, verify and judge a checkpoint with
     description: one line
     kind: ttcnet                          # ttcnet | backbone | dronet
     model: {backbone, backbone_args, fuser, fuser_args, head, head_args, num_frames,
-            target_mean, horizon_s, parameters}    # other kinds: KIND_MODEL_FIELDS
+            target_mean, horizon_s, parameters,    # other kinds: KIND_MODEL_FIELDS
+            calibrated_level, event_threshold}     # fitted on validation, where the head has them
                                           # (backbone_args hold the input's image_size)
     input: {image_size: [H, W], fps, frame_stride, channels, channel_order, mean, std}
     file: {path: X.safetensors | url: https://..., sha256, size, format: safetensors,
            import: {converter, mean, source}}          # import: converted from an authors' release
     trained_on: {data, config, ttczoo_version, commit}
     metrics: {benchmark, split, samples, mae_s, std_s, baseline_mae_s, buckets: {"0-1": ...},
-              nll, coverage90}                         # computed by `zoo add`, never typed
+              nll, coverage90, coverage90_calibrated, concordance,
+              detection: {auroc, average_precision, threshold, recall, precision,
+                          false_alarms_per_min, event_windows, event_free_windows}}
+                                                       # computed by `zoo add`, never typed
     licence: MIT
     citation: ...
 
@@ -64,7 +68,15 @@ _METRICS_REQUIRED = ("benchmark", "split", "samples", "mae_s")
 #: An entry name: it names the manifest file and the cache folder, so no path characters.
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")
 #: Metrics that are a number or null (a run whose MAE is NaN publishes null).
-_METRIC_NUMBERS = ("mae_s", "std_s", "baseline_mae_s", "nll", "coverage90")
+_METRIC_NUMBERS = (
+    "mae_s",
+    "std_s",
+    "baseline_mae_s",
+    "nll",
+    "coverage90",
+    "coverage90_calibrated",
+    "concordance",
+)
 
 
 @dataclass
@@ -194,6 +206,11 @@ def validate(data: Any, source: Path | str | None = None) -> dict[str, Any]:
                 f"{where}: 'model.backbone_args.image_size' is {size} but 'input.image_size' "
                 f"says {listed}"
             )
+    level, threshold = data["model"].get("calibrated_level"), data["model"].get("event_threshold")
+    if level is not None and not (_is_number(level) and 0.0 < level <= 1.0):
+        raise ZooError(f"{where}: 'model.calibrated_level' must be in (0, 1], got {level!r}")
+    if threshold is not None and not (_is_number(threshold) and 0.0 <= threshold <= 1.0):
+        raise ZooError(f"{where}: 'model.event_threshold' must be in [0, 1], got {threshold!r}")
     parameters = data["model"]["parameters"]  # required for every kind
     if not _is_count(parameters):
         raise ZooError(f"{where}: 'model.parameters' must be a count, got {parameters!r}")
@@ -212,6 +229,15 @@ def validate(data: Any, source: Path | str | None = None) -> dict[str, Any]:
             value = metrics.get(key)
             if value is not None and not _is_number(value):
                 raise ZooError(f"{where}: 'metrics.{key}' must be a number, got {value!r}")
+        detection = metrics.get("detection")
+        if detection is not None:
+            if not isinstance(detection, dict):
+                raise ZooError(f"{where}: 'metrics.detection' must be a mapping")
+            for key, value in detection.items():
+                if key != "threshold_from" and value is not None and not _is_number(value):
+                    raise ZooError(
+                        f"{where}: 'metrics.detection.{key}' must be a number, got {value!r}"
+                    )
         buckets = metrics.get("buckets") or {}
         if not isinstance(buckets, dict):
             raise ZooError(f"{where}: 'metrics.buckets' must be a mapping")

@@ -29,9 +29,16 @@ def _mae(manifest: Manifest) -> tuple[str, str]:
     metrics = manifest.metrics
     if not metrics or metrics.get("mae_s") is None:
         return "-", "-"
-    extra = ""
+    notes = []
     if metrics.get("coverage90") is not None:
-        extra = f" (90% interval covers {100 * metrics['coverage90']:.1f}%)"
+        note = f"90% interval covers {100 * metrics['coverage90']:.1f}%"
+        if metrics.get("coverage90_calibrated") is not None:
+            note += f", {100 * metrics['coverage90_calibrated']:.1f}% calibrated"
+        notes.append(note)
+    auroc = (metrics.get("detection") or {}).get("auroc")
+    if auroc is not None:
+        notes.append(f"event AUROC {auroc:.3f}")
+    extra = f" ({'; '.join(notes)})" if notes else ""
     return f"{metrics['mae_s']:.3f}{extra}", str(metrics["benchmark"])
 
 
