@@ -81,3 +81,28 @@ def test_zoo_entries_are_rows_on_the_same_windows(world_home, tmp_path, monkeypa
         )
     with pytest.raises(SystemExit, match="needs --data.source Benchmark"):
         main(["baseline", *args, "--models", "benchmark"])
+
+
+def test_detection_scores_trackers_by_their_alarm_rule_on_every_window(world_home, capsys):
+    import numpy as np
+
+    from ttczoo.baselines import evaluate_detection, forecasts
+    from ttczoo.data.datamodule import ClipDataModule
+
+    main(["baseline", *_world_args(), "--methods", "cv-oracle", "--detection", "true"])
+    out = capsys.readouterr().out
+    assert "near-collision detection within 6 s, every window of the test split" in out
+    detection_table = out.split("near-collision detection")[1]
+    row = next(r.split() for r in detection_table.splitlines() if r.startswith("cv-oracle "))
+    data = ClipDataModule(TINY_WORLD)
+    found = evaluate_detection(data, ["cv-oracle"])["cv-oracle"]
+    windows = data.windows("test", with_targets_only=False)
+    predicted, _ = forecasts(data, "cv-oracle", every_window=True)
+    event = windows.event
+    # An alarm is any crossing forecast within the horizon (a forecast of the horizon is none).
+    recall = float(np.mean(predicted[event] < 6.0))
+    assert found["recall"] == pytest.approx(recall) and found["positives"] == event.sum()
+    assert found["negatives"] == windows.event_free.sum()
+    assert row[1] == str(int(event.sum())) and row[5] == f"{recall:.3f}"
+    with pytest.raises(ValueError, match="not a detector"):
+        evaluate_detection(data, ["constant"])

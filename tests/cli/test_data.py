@@ -249,3 +249,18 @@ def test_configs_compose_as_in_fit_and_training_options_are_left_out(recordings,
     )  # fmt: skip
     out = capsys.readouterr().out
     assert f"{recordings}:" in out and "synthetic world" not in out
+
+
+def test_summary_counts_the_windows_without_a_near_collision(recordings):
+    data = ClipDataModule(Recordings(str(recordings)), num_frames=2)
+    text = describe(data)
+    assert "windows without a near collision (served with --data.event_free_windows true)" in text
+    found = {
+        m.group(1): [int(m.group(2)), int(m.group(3))]
+        for m in re.finditer(r"^  (train|val|test) +(\d+) +(\d+)$", text, flags=re.MULTILINE)
+    }
+    for split in ("train", "val", "test"):
+        every = data.windows(split, with_targets_only=False)
+        assert found[split] == [int(every.event_free.sum()), int(every.censored.sum())]
+    assert sum(c for _, c in found.values()) > 0  # 40-frame recordings end in censored windows
+    assert rows(text)["train"][1] == str(len(data.windows("train")))  # the split table is intact

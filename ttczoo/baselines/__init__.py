@@ -7,6 +7,7 @@
 
     results = evaluate(datamodule, ["constant", "cv-box"], split="test")
     results["cv-box"]["mae"], results["cv-box"]["mae_0-1"], ...   (HorizonMAE.compute())
+    evaluate_detection(datamodule, ["cv-oracle"])["cv-oracle"]["auroc"]   (every window)
 
 ``python -m ttczoo baseline`` runs them over any recordings source.
 """
@@ -25,7 +26,7 @@ from ttczoo.baselines.tracks import detections, distance_from_height, series, tr
 from ttczoo.data.recordings import Recording, RecordingError
 from ttczoo.metrics import HorizonMAE, whole_second_edges
 
-__all__ = ["METHODS", "BaselineOptions", "evaluate", "forecasts"]
+__all__ = ["METHODS", "BaselineOptions", "evaluate", "evaluate_detection", "forecasts"]
 
 
 @dataclass(frozen=True)
@@ -81,15 +82,22 @@ METHODS: dict[str, Callable[[Recording, BaselineOptions], np.ndarray]] = {
 
 
 def forecasts(
-    datamodule, method: str, split: str = "test", options: BaselineOptions | None = None
+    datamodule,
+    method: str,
+    split: str = "test",
+    options: BaselineOptions | None = None,
+    *,
+    every_window: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Forecasts and targets ``(W,)`` of ``method`` over the windows with a target of ``split``.
+    """Forecasts and targets ``(W,)`` of ``method`` over the windows with a target of ``split``
+    (``every_window``: over all its windows, in the order of
+    ``datamodule.windows(split, with_targets_only=False)``).
 
     ``constant`` forecasts the training targets' mean; the tracking methods read the
     recordings' ground truth (a source of recordings: the synthetic world, annotated data).
     """
     options = options or BaselineOptions()
-    windows = datamodule.windows(split)
+    windows = datamodule.windows(split, with_targets_only=not every_window)
     if method == "constant":
         return np.full(len(windows), datamodule.target_mean, np.float32), windows.ttc_s
     if method not in METHODS:
@@ -113,6 +121,44 @@ def forecasts(
             horizon_s=datamodule.horizon_s,
         )
     return out, windows.ttc_s
+
+
+def evaluate_detection(
+    datamodule,
+    methods: Sequence[str] = tuple(METHODS),
+    split: str = "test",
+    options: BaselineOptions | None = None,
+) -> dict[str, dict[str, float]]:
+    """The tracking methods as near-collision detectors on every window of ``split``.
+
+    A method's score is how soon it forecasts a crossing, ``1 − forecast / horizon`` (0 when it
+    forecasts none: its forecast is then the horizon); it raises an alarm when it forecasts any
+    crossing within the horizon. Returns :class:`~ttczoo.event_metrics.EventDetection` results
+    (AUROC, AP, and recall and false alarms per minute at that alarm rule).
+    """
+    from ttczoo.event_metrics import EventDetection
+
+    windows = datamodule.windows(split, with_targets_only=False)
+    results = {}
+    for method in methods:
+        if method == "constant":
+            raise ValueError("the constant baseline forecasts no event; it is not a detector")
+        predicted, _ = forecasts(datamodule, method, split, options, every_window=True)
+        score = 1.0 - predicted.astype(np.float64) / datamodule.horizon_s
+        metric = EventDetection(
+            horizon_s=datamodule.horizon_s,
+            fps=datamodule.fps,
+            threshold=0.5 / round(datamodule.horizon_s * datamodule.fps),  # half a step: any
+        )
+        metric.update(
+            torch.from_numpy(score),
+            torch.from_numpy(windows.ttc_s),
+            torch.from_numpy(windows.observed_s),
+            torch.from_numpy(windows.recording),
+            torch.from_numpy(windows.end_frame),
+        )
+        results[method] = metric.compute()
+    return results
 
 
 def evaluate(

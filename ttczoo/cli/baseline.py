@@ -11,6 +11,13 @@ scored by MAE and MAE per horizon bucket. Methods: ``constant`` (the training me
 by overlap, each box's LIDAR distance), ``cv-box`` (boxes tracked, distance from box height).
 ``--models`` adds zoo entries as rows, scored on the same windows (``benchmark``: every entry
 whose manifest reports on the data's benchmark).
+
+``--detection true`` adds a second table over *every* window of the split: each method as a
+detector of "a near collision within the horizon" (AUROC and average precision over event vs
+event-free windows, censored ones left out; recall and false alarms per minute of event-free
+video at its alarm rule). A tracking method alarms when it forecasts a crossing within the
+horizon and ranks windows by how soon; a zoo entry with an event output (the ``hazard`` head)
+ranks by P(event) and alarms at its manifest's validation threshold.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ import argparse
 
 from ttczoo.metrics import bucket_label, whole_second_edges
 
-__all__ = ["format_methods_table", "main"]
+__all__ = ["entry_event_probability", "format_detection_table", "format_methods_table", "main"]
 
 DEFAULT_METHODS = "constant,cv-box,cv-lidar,cv-oracle"
 
@@ -42,6 +49,72 @@ def format_methods_table(results: dict[str, dict[str, float]], edges, constant: 
             f"{ratio:>7} " + buckets
         )
     return "\n".join(lines)
+
+
+def format_detection_table(results: dict[str, dict[str, float]]) -> str:
+    """Detectors as rows: event / event-free windows, AUROC, AP, recall, false alarms/min."""
+    width = max([12, *map(len, results)])
+    head = (
+        f"{'method':<{width}} {'events':>7} {'event-free':>10} {'AUROC':>6} {'AP':>6} "
+        f"{'recall':>6} {'alarms/min':>10}"
+    )
+    lines = [head, "-" * len(head)]
+
+    def f(x: float, spec: str) -> str:
+        return "-" if x != x else format(x, spec)
+
+    for name, r in results.items():
+        lines.append(
+            f"{name:<{width}} {int(r['positives']):>7} {int(r['negatives']):>10} "
+            f"{f(r['auroc'], '.3f'):>6} {f(r['average_precision'], '.3f'):>6} "
+            f"{f(r['recall'], '.3f'):>6} {f(r['false_alarms_per_min'], '.2f'):>10}"
+        )
+    return "\n".join(lines)
+
+
+def entry_event_probability(name: str, data, split: str):
+    """Zoo entry ``name``'s P(near collision within the horizon) for every window of ``split``,
+    in the order of ``data.windows(split, with_targets_only=False)``; None for an entry whose
+    head gives no event probability."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    import ttczoo.zoo
+    from ttczoo.data.dataset import ClipDataset
+
+    net = ttczoo.zoo.load(name, progress=False)
+    if not net.head.has_event:
+        return None
+    windows = data.windows(split, with_targets_only=False)
+    dataset = ClipDataset(data.source.frames(), windows, cameras=("left",))
+    loader = DataLoader(dataset, batch_size=data.batch_size, num_workers=data.num_workers)
+    with torch.inference_mode():
+        out = [net.head.event_probability(net(b["clip"])) for b in loader]
+    return torch.cat(out)
+
+
+def score_entry_detection(name: str, data, split: str) -> dict[str, float] | None:
+    """EventDetection of zoo entry ``name`` over every window of ``split`` at its manifest's
+    threshold (None: the entry has no event output)."""
+    import torch
+
+    import ttczoo.zoo
+    from ttczoo.event_metrics import EventDetection
+
+    p_event = entry_event_probability(name, data, split)
+    if p_event is None:
+        return None
+    windows = data.windows(split, with_targets_only=False)
+    threshold = ttczoo.zoo.info(name).model.get("event_threshold")
+    metric = EventDetection(horizon_s=data.horizon_s, fps=data.fps, threshold=threshold)
+    metric.update(
+        p_event,
+        torch.from_numpy(windows.ttc_s),
+        torch.from_numpy(windows.observed_s),
+        torch.from_numpy(windows.recording),
+        torch.from_numpy(windows.end_frame),
+    )
+    return metric.compute()
 
 
 def benchmark_entries(data) -> list[str]:
@@ -93,7 +166,7 @@ def score_entry(name: str, data, split: str, edges) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    from ttczoo.baselines import METHODS, BaselineOptions, evaluate
+    from ttczoo.baselines import METHODS, BaselineOptions, evaluate, evaluate_detection
     from ttczoo.cli.data import datamodule_from_args
 
     own = argparse.ArgumentParser(prog="python -m ttczoo baseline", add_help=False)
@@ -103,6 +176,12 @@ def main(argv: list[str] | None = None) -> None:
         "--models",
         default="",
         help="zoo entries scored as rows too (comma-separated; benchmark: the benchmark's own)",
+    )
+    own.add_argument(
+        "--detection",
+        type=lambda v: v.lower() in ("1", "true", "yes"),
+        default=False,
+        help="true: also score detection of a near collision within the horizon, every window",
     )
     own.add_argument("--person_height_m", type=float, default=BaselineOptions.person_height_m)
     own.add_argument("--distance_noise_m", type=float, default=BaselineOptions.distance_noise_m)
@@ -141,3 +220,16 @@ def main(argv: list[str] | None = None) -> None:
         f"({data.num_frames} frames a window, MAE by horizon bucket of the true TTC, s)"
     )
     print(format_methods_table(results, edges))
+    if not args.detection:
+        return
+    trackers = [m for m in methods if m != "constant"]
+    detection = evaluate_detection(data, trackers, args.split, options)
+    for name in models:
+        scored = score_entry_detection(name, data, args.split)
+        if scored is not None:
+            detection[name] = scored
+    print(
+        f"\nnear-collision detection within {data.horizon_s:g} s, every window of the "
+        f"{args.split} split (censored windows left out)"
+    )
+    print(format_detection_table(detection))

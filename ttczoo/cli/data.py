@@ -22,7 +22,8 @@ __all__ = ["describe", "main"]
 
 
 def describe(data: ClipDataModule) -> str:
-    """A text summary of splits, windows and the target histogram."""
+    """A text summary of splits, windows, the target histogram and the windows without a near
+    collision (event-free and censored)."""
     names = data.split_names()
     lines = [f"{'split':<6} {'recordings':>10} {'windows':>8} {'samples':>8} {'mean ttc_s':>10}"]
     histograms = {}
@@ -48,6 +49,15 @@ def describe(data: ClipDataModule) -> str:
     for k, (lo, hi, _) in enumerate(buckets):
         counts = " ".join(f"{histograms[s][k][2]:>7}" for s in histograms)
         lines.append(f"{f'{lo:g}-{hi:g}':>10} {counts}")
+    lines.append("")
+    served = "served" if data.event_free_windows else "served with --data.event_free_windows true"
+    lines.append(f"windows without a near collision ({served}):")
+    lines.append(f"  {'split':<6} {'event-free':>10} {'censored':>8}")
+    for split in histograms:
+        every = data.windows(split, with_targets_only=False)
+        lines.append(
+            f"  {split:<6} {int(every.event_free.sum()):>10} {int(every.censored.sum()):>8}"
+        )
     lines.append("")
     lines.append(
         f"{data.source.describe()}; target mean {data.target_mean:.3f} s, "
