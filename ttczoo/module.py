@@ -364,9 +364,11 @@ class TTCModule(L.LightningModule):
             if scores.update_count:
                 results = scores.compute()
                 level = results["calibrated_level"]
-                if refit and level == level:
-                    self.calibrated_level = float(level)
-                    self.log("val/calibrated_level", self.calibrated_level)
+                if refit:
+                    # No validation targets: no level, rather than another epoch's.
+                    self.calibrated_level = float(level) if level == level else None
+                    if self.calibrated_level is not None:
+                        self.log("val/calibrated_level", self.calibrated_level)
                 results["calibrated_level"] = self.calibrated_level  # the one applied
                 out.update({f"interval_{k}": v for k, v in results.items() if v is not None})
                 if "coverage_calibrated" in results:
