@@ -16,7 +16,8 @@ layout and change the output and the loss:
   by the censored likelihood, so windows without a near collision train it too; it also says how
   likely a near collision within the horizon is (``event_probability``).
 
-Each head is a class registered under its name; the four share :class:`MLPHead`'s layers.
+Each head is a class registered under its name; the four share :class:`MLPHead`'s layers, and
+``bins`` and ``hazard`` :class:`StepDistributionHead`'s readings of a distribution over steps.
 Heads with ``has_variance = True`` also implement ``variance``, ``interval`` and
 ``interval_score``; heads with ``has_event = True`` implement ``event_probability``, and heads
 with ``censored = True`` take ``loss(prediction, target, observed_s)`` with NaN targets.
@@ -35,7 +36,15 @@ from torch import Tensor, nn
 from ttczoo.models.parts import HEADS
 from ttczoo.task import HORIZON_S
 
-__all__ = ["BinsHead", "GaussianHead", "HazardHead", "Head", "MLPHead", "RegressionHead"]
+__all__ = [
+    "BinsHead",
+    "GaussianHead",
+    "HazardHead",
+    "Head",
+    "MLPHead",
+    "RegressionHead",
+    "StepDistributionHead",
+]
 
 # A TTC within this fraction of a bin width above a bin's upper edge still counts as that edge
 # (float noise: 0.30000001 s is 0.3 s, bin 2).
@@ -295,8 +304,57 @@ class GaussianHead(MLPHead):
         return torch.erf((target - prediction[:, 0]).abs() / (sigma * math.sqrt(2.0)))
 
 
+class StepDistributionHead(MLPHead):
+    """A head whose reading is a distribution over step values ``centres`` (seconds, the
+    upper edge of each step): ``bins`` and ``hazard`` share its variance, interval and interval
+    score; a subclass says which distribution (:meth:`step_probabilities`) and which step a TTC
+    falls in (:meth:`step_of`)."""
+
+    has_variance: ClassVar[bool] = True
+    target_mean: Tensor
+    centres: Tensor
+
+    @abstractmethod
+    def step_probabilities(self, prediction: Tensor) -> Tensor:
+        """``(B, K)`` probabilities over the steps, rows summing to 1, that the readings use."""
+
+    @abstractmethod
+    def step_of(self, ttc_s: Tensor) -> Tensor:
+        """0-based step (long, same shape) of TTCs in absolute seconds."""
+
+    def variance(self, prediction: Tensor) -> Tensor:
+        """``Σ p_k (centres[k] - E)²`` in seconds²."""
+        p = self.step_probabilities(prediction)
+        centres = self.centres.to(prediction.dtype)
+        mean = p @ centres
+        return (p * (centres - mean[:, None]).square()).sum(dim=1)
+
+    def interval(self, prediction: Tensor, level: float = 0.9) -> tuple[Tensor, Tensor]:
+        """Step values at the ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles (the first
+        step whose cdf reaches each); the closed interval holds at least ``level``."""
+        idx = _central_quantile_index(self.step_probabilities(prediction).cumsum(dim=1), level)
+        values = self.centres.to(prediction.dtype)[idx]
+        values = values - self.target_mean.to(prediction.dtype)
+        return values[:, 0], values[:, 1]
+
+    def interval_score(self, prediction: Tensor, target: Tensor) -> Tensor:
+        """The smallest level whose :meth:`interval` holds the target's step; NaN for NaN targets.
+
+        From the cdf at the target's step ``b``: ``max(1 - 2 cdf[b], 2 cdf[b-1] - 1)`` in [0, 1];
+        every level above it holds the target, the level equal to it does unless the target
+        lies above the predicted mass (the interval's upper end is the first step reaching
+        ``(1 + level) / 2``).
+        """
+        target = self.check_target(prediction, target)
+        known = ~target.isnan()
+        ttc = torch.where(known, target, 0.0).double() + self.target_mean.double()
+        cdf = self.step_probabilities(prediction).cumsum(dim=1)
+        score = _discrete_interval_score(cdf, self.step_of(ttc))
+        return torch.where(known, score, torch.nan)
+
+
 @HEADS.register("bins")
-class BinsHead(MLPHead):
+class BinsHead(StepDistributionHead):
     """Classification of TTC into ``num_bins`` bins of ``bin_width_s`` seconds.
 
     Bin ``k`` holds ``ttc_s`` in ``(k w, (k+1) w]`` (TTC = 0.1 s -> bin 0, 6.0 s -> bin 59 by
@@ -320,10 +378,6 @@ class BinsHead(MLPHead):
         dropout: Dropout probability before the output layer.
         target_mean: Training mean of ``ttc_s`` (wired by ``create_model``).
     """
-
-    has_variance: ClassVar[bool] = True
-    target_mean: Tensor
-    centres: Tensor
 
     def __init__(
         self,
@@ -377,41 +431,15 @@ class BinsHead(MLPHead):
         expected = self.probabilities(prediction) @ self.centres.to(prediction.dtype)
         return expected - self.target_mean.to(prediction.dtype)
 
-    def variance(self, prediction: Tensor) -> Tensor:
-        """``Σ p_k (centres[k] - E)²`` in seconds²."""
-        p = self.probabilities(prediction)
-        centres = self.centres.to(prediction.dtype)
-        mean = p @ centres
-        return (p * (centres - mean[:, None]).square()).sum(dim=1)
+    def step_probabilities(self, prediction: Tensor) -> Tensor:
+        return self.probabilities(prediction)
 
-    def interval(self, prediction: Tensor, level: float = 0.9) -> tuple[Tensor, Tensor]:
-        """Bin values at the ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles.
-
-        The closed interval holds at least ``level`` of the predicted probability.
-        """
-        idx = _central_quantile_index(self.probabilities(prediction).cumsum(dim=1), level)
-        values = self.centres.to(prediction.dtype)[idx]
-        values = values - self.target_mean.to(prediction.dtype)
-        return values[:, 0], values[:, 1]
-
-    def interval_score(self, prediction: Tensor, target: Tensor) -> Tensor:
-        """The smallest level whose :meth:`interval` holds the target's bin; NaN for NaN targets.
-
-        From the cdf at the target's bin ``b``: ``max(1 - 2 cdf[b], 2 cdf[b-1] - 1)`` in [0, 1];
-        every level above it holds the target, the level equal to it does unless the target
-        lies above the predicted mass (the interval's upper end is the first bin reaching
-        ``(1 + level) / 2``).
-        """
-        target = self.check_target(prediction, target)
-        known = ~target.isnan()
-        ttc = torch.where(known, target, 0.0).double() + self.target_mean.double()
-        cdf = self.probabilities(prediction).cumsum(dim=1)
-        score = _discrete_interval_score(cdf, self.bin_of(ttc))
-        return torch.where(known, score, torch.nan)
+    def step_of(self, ttc_s: Tensor) -> Tensor:
+        return self.bin_of(ttc_s)
 
 
 @HEADS.register("hazard")
-class HazardHead(MLPHead):
+class HazardHead(StepDistributionHead):
     """Discrete-time survival: a hazard per step of ``step_s``, trained by censored likelihood.
 
     Step ``k`` (1-based) is TTC ``k w`` (``w = step_s``; a TTC in ``((k-1) w, k w]`` is step
@@ -441,12 +469,9 @@ class HazardHead(MLPHead):
         target_mean: Training mean of ``ttc_s`` (wired by ``create_model``).
     """
 
-    has_variance: ClassVar[bool] = True
     has_event: ClassVar[bool] = True
     censored: ClassVar[bool] = True
     points: ClassVar[tuple[str, ...]] = ("median", "mean")
-    target_mean: Tensor
-    centres: Tensor
 
     def __init__(
         self,
@@ -573,9 +598,6 @@ class HazardHead(MLPHead):
         log_pmf = log_pmf.clamp_min(torch.finfo(log_pmf.dtype).min)  # all -inf: uniform
         return log_pmf.softmax(dim=1).to(prediction.dtype)
 
-    def _cdf(self, prediction: Tensor) -> Tensor:
-        return self.conditional_probabilities(prediction).cumsum(dim=1)
-
     def seconds(self, prediction: Tensor) -> Tensor:
         """Conditional median (the first step whose cdf reaches 0.5) or mean, centred seconds."""
         centres = self.centres.to(prediction.dtype)
@@ -583,36 +605,17 @@ class HazardHead(MLPHead):
             value = self.conditional_probabilities(prediction) @ centres
         else:
             half = torch.tensor([0.5], dtype=prediction.dtype, device=prediction.device)
-            value = centres[_quantile_index(self._cdf(prediction), half)[:, 0]]
+            cdf = self.conditional_probabilities(prediction).cumsum(dim=1)
+            value = centres[_quantile_index(cdf, half)[:, 0]]
         return value - self.target_mean.to(prediction.dtype)
 
-    def variance(self, prediction: Tensor) -> Tensor:
-        """Conditional variance ``Σ q_k (k w - E)²`` in seconds²."""
-        q = self.conditional_probabilities(prediction)
-        centres = self.centres.to(prediction.dtype)
-        mean = q @ centres
-        return (q * (centres - mean[:, None]).square()).sum(dim=1)
+    def step_probabilities(self, prediction: Tensor) -> Tensor:
+        """The distribution given an event within the horizon (:meth:`conditional_probabilities`):
+        the variance, interval and interval score read it; event-free windows have no TTC."""
+        return self.conditional_probabilities(prediction)
 
-    def interval(self, prediction: Tensor, level: float = 0.9) -> tuple[Tensor, Tensor]:
-        """Step values at the conditional ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles.
-
-        As :meth:`BinsHead.interval`: the first step whose conditional cdf reaches each.
-        """
-        idx = _central_quantile_index(self._cdf(prediction), level)
-        values = self.centres.to(prediction.dtype)[idx] - self.target_mean.to(prediction.dtype)
-        return values[:, 0], values[:, 1]
-
-    def interval_score(self, prediction: Tensor, target: Tensor) -> Tensor:
-        """The smallest level whose :meth:`interval` holds the target's step; NaN for NaN targets.
-
-        As :meth:`BinsHead.interval_score`, on the conditional cdf (a score for windows with an
-        event; the event-free ones have no TTC to hold).
-        """
-        target = self.check_target(prediction, target)
-        known = ~target.isnan()
-        ttc = torch.where(known, target, 0.0).double() + self.target_mean.double()
-        score = _discrete_interval_score(self._cdf(prediction), self.step_index(ttc))
-        return torch.where(known, score, torch.nan)
+    def step_of(self, ttc_s: Tensor) -> Tensor:
+        return self.step_index(ttc_s)
 
     def restricted_mean_s(self, prediction: Tensor) -> Tensor:
         """``E[min(T, horizon)] = Σ_{k=0}^{K-1} S_k w`` (``S_0 = 1``), ``(B,)`` absolute seconds.
