@@ -17,7 +17,8 @@ ALLOWED = {
     "registry": set(),
     "metrics": set(),
     "event_metrics": set(),
-    "callbacks": set(),
+    "plots": {"task"},
+    "callbacks": {"plots", "metrics", "task"},
     "models": {"registry", "task"},
     "data": {"task", "cache"},
     "world": {"data", "task", "cache"},
@@ -26,6 +27,9 @@ ALLOWED = {
     "zoo": {"models", "registry", "task", "cache"},  # models: lazily, when a file is loaded
     "module": {"models", "metrics", "event_metrics", "registry", "task"},
     "baselines": {"data", "metrics", "event_metrics", "task", "cache"},
+    # Streaming sits on TTCNet and the zoo; it reads sources with the data's image listing.
+    "stream": {"models", "data", "zoo", "task"},
+    "export": {"models", "stream", "registry", "task", "cache", "__init__"},
     "publish": {
         "__init__",
         "module",

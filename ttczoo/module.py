@@ -35,6 +35,7 @@ from ttczoo.event_metrics import (
 )
 from ttczoo.metrics import HorizonMAE, format_bucket_table, whole_second_edges
 from ttczoo.models import TTCNet, create_model
+from ttczoo.models.forecast import Forecast, decode_forecast, seconds_in_horizon
 from ttczoo.task import HORIZON_S
 
 __all__ = ["TTCModule", "without_weight_files"]
@@ -195,7 +196,7 @@ class TTCModule(L.LightningModule):
         return self.seconds(self.net(clip))
 
     def seconds(self, prediction: torch.Tensor) -> torch.Tensor:
-        return self.net.seconds(prediction).clamp(0.0, self.horizon_s)
+        return seconds_in_horizon(self.net.head, prediction, self.net.target_mean, self.horizon_s)
 
     def _loss(self, prediction: torch.Tensor, batch: dict) -> torch.Tensor:
         head, target = self.net.head, batch["ttc_s"]
@@ -209,7 +210,10 @@ class TTCModule(L.LightningModule):
             return prediction.sum() * 0.0  # no event in this batch: nothing to regress on
         return head.loss(prediction[event], centred[event])
 
-    def _step(self, batch: dict, stage: str, metric: HorizonMAE) -> torch.Tensor:
+    def _step(
+        self, batch: dict, stage: str, metric: HorizonMAE
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The loss and the forecast seconds of ``batch``."""
         prediction = self.net(batch["clip"])
         target = batch["ttc_s"]
         loss = self._loss(prediction, batch)
@@ -226,7 +230,7 @@ class TTCModule(L.LightningModule):
             on_step=stage == "train",
             on_epoch=True,
         )
-        return loss
+        return loss, seconds
 
     def _update_event_metrics(
         self, stage: str, prediction: torch.Tensor, seconds: torch.Tensor, batch: dict
@@ -283,15 +287,22 @@ class TTCModule(L.LightningModule):
         return out
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        return self._step(batch, "train", self.train_metric)
+        return self._step(batch, "train", self.train_metric)[0]
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         self._step(batch, "val", self.val_metric)
 
-    def test_step(self, batch: dict, batch_idx: int) -> None:
-        self._step(batch, "test", self.test_metric)
+    def test_step(self, batch: dict, batch_idx: int) -> dict[str, torch.Tensor]:
+        _, seconds = self._step(batch, "test", self.test_metric)
         constant = torch.full_like(batch["ttc_s"], self.target_mean).clamp(0.0, self.horizon_s)
         self.test_baseline.update(constant, batch["ttc_s"])
+        # Per-window results for callbacks (the test plots); Lightning keeps none of them.
+        return {
+            "ttc_s_pred": seconds.detach(),
+            "ttc_s": batch["ttc_s"],
+            "recording": batch["recording"],
+            "end_frame": batch["end_frame"],
+        }
 
     @property
     def predict_level(self) -> float:
@@ -300,16 +311,22 @@ class TTCModule(L.LightningModule):
 
     def interval_seconds(self, prediction: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The (calibrated) ``interval_level`` interval in seconds, clamped to the horizon."""
-        head, mean = self.net.head, self.net.target_mean
-        level = min(self.predict_level, 1.0 - 1e-6)  # a level of 1 is the widest finite one
-        lo, hi = head.interval(prediction, level)
-        return (lo + mean).clamp(0.0, self.horizon_s), (hi + mean).clamp(0.0, self.horizon_s)
+        f = self.forecast(prediction)
+        return f.ttc_lo, f.ttc_hi
+
+    def forecast(self, prediction: torch.Tensor) -> Forecast:
+        """Seconds, the (calibrated) interval and P(event) of ``prediction``: what predict writes
+        and what ``stream`` shows."""
+        level = self.predict_level if self.net.head.has_variance else None
+        return decode_forecast(
+            self.net.head, prediction, self.net.target_mean, level=level, horizon_s=self.horizon_s
+        )
 
     def predict_step(self, batch: dict, batch_idx: int) -> dict[str, torch.Tensor]:
         prediction = self.net(batch["clip"])
-        head = self.net.head
+        head, forecast = self.net.head, self.forecast(prediction)
         out = {
-            "ttc_s_pred": self.seconds(prediction),
+            "ttc_s_pred": forecast.ttc_s,
             "ttc_s": batch["ttc_s"],
             "recording": batch["recording"],
             "end_frame": batch["end_frame"],
@@ -318,9 +335,9 @@ class TTCModule(L.LightningModule):
             out["observed_s"] = batch["observed_s"]
         if head.has_variance:
             out["ttc_s_var"] = head.variance(prediction)
-            out["ttc_lo"], out["ttc_hi"] = self.interval_seconds(prediction)
-        if head.has_event:
-            out["p_event"] = head.event_probability(prediction)
+            out["ttc_lo"], out["ttc_hi"] = forecast.ttc_lo, forecast.ttc_hi
+        if forecast.p_event is not None:
+            out["p_event"] = forecast.p_event
         return out
 
     def _log_metric(self, stage: str, metric: HorizonMAE) -> dict[str, float]:

@@ -20,6 +20,8 @@ TOOL_COMMANDS = {
     "convert": "ttczoo.cli.convert",
     "annotate": "ttczoo.cli.annotate",
     "zoo": "ttczoo.cli.zoo",
+    "stream": "ttczoo.cli.stream",
+    "export": "ttczoo.cli.export",
 }
 #: Model arguments the data follows: the model owns its input (``fit`` links them).
 MODEL_TO_DATA = ("num_frames", "horizon_s")
@@ -40,7 +42,9 @@ tools:
   baseline   the paper's baselines (constant, tracking + constant velocity) on a config's data
   annotate   raw .mat recordings + person boxes (or a detector) + LIDAR -> ttczoo recordings
   convert    turn published weights (the paper's VGG, DroNet) into ttczoo weights files
-  zoo        published checkpoints by name: list, show, config, get, verify, add, import, table"""
+  zoo        published checkpoints by name: list, show, config, get, verify, add, import, table
+  stream     forecast on a video, image folder, camera or stream URL in real time (CSV, overlay)
+  export     write a model as ONNX graphs (per-frame encoder, fuser + head, whole net)"""
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -51,6 +51,7 @@ __all__ = [
     "VideoDecodeError",
     "VideoSource",
     "find_video_sources",
+    "image_files",
     "ingest_video",
     "ingest_videos",
     "is_labelled",
@@ -85,7 +86,8 @@ def _natural_key(path: Path) -> list:
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
 
 
-def _images(folder: Path) -> list[Path]:
+def image_files(folder: Path) -> list[Path]:
+    """The images of ``folder`` in natural order (``2.png`` before ``10.png``)."""
     files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES]
     return sorted(files, key=_natural_key)
 
@@ -113,13 +115,13 @@ def find_video_sources(path: Path | str) -> list[VideoSource]:
         return [_source(path)]
     if not path.is_dir():
         raise FileNotFoundError(f"videos {path} does not exist")
-    if _images(path):
+    if image_files(path):
         return [_source(path)]
     entries = sorted(path.iterdir(), key=_natural_key)
     sources = [
         _source(p)
         for p in entries
-        if (p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES) or (p.is_dir() and _images(p))
+        if (p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES) or (p.is_dir() and image_files(p))
     ]
     if not sources:
         raise ValueError(
@@ -139,7 +141,7 @@ def find_video_sources(path: Path | str) -> list[VideoSource]:
 def _decode(source: VideoSource) -> tuple[Iterator[np.ndarray], float, int]:
     """Frames (RGB) in order, the container fps (0 when unknown), the declared frame count."""
     if source.is_image_folder:
-        files = _images(source.path)
+        files = image_files(source.path)
 
         def images() -> Iterator[np.ndarray]:
             for i, file in enumerate(files):
@@ -172,7 +174,7 @@ def _decode(source: VideoSource) -> tuple[Iterator[np.ndarray], float, int]:
 
 
 def _fingerprint(source: VideoSource) -> list:
-    files = _images(source.path) if source.is_image_folder else [source.path]
+    files = image_files(source.path) if source.is_image_folder else [source.path]
     if source.labels is not None:
         files = [*files, source.labels]
     return [[p.name, p.stat().st_size, p.stat().st_mtime_ns] for p in files]

@@ -1,0 +1,249 @@
+"""Streaming latency: cached features against the recomputed window, PyTorch against ONNX, and a
+whole video end to end, in one run on this machine.
+
+    python benchmarks/streaming.py [--quick] [--repeats 60] [--threads N] [--no-onnx]
+
+Each model is a TTCNet (random weights: speed does not depend on them) over N = 6 frames with
+the concat fuser, as the paper's multi-stream nets; frames arrive as 640x480 RGB (a VGA camera)
+and every push includes preparing the frame (area resize to the input, normalisation), the
+fuser and head, and decoding seconds. Per model it prints:
+
+- ``backbone``: one backbone pass on one prepared frame (p50), the floor for any per-frame path;
+- ``cached``: :class:`~ttczoo.stream.StreamingForecaster` with the feature cache, p50 / p95,
+  and the ratio of its p50 to the backbone pass (goal <= 1.15);
+- ``recomputed``: the same forecaster with ``cache=False`` (N backbone passes per frame);
+- ``onnx``: the cached path on onnxruntime (the exported encoder and fuser + head graphs);
+- forecasts/s at the cached p50.
+
+Then the quickstart model on a 30 fps 640x480 video file resampled to 10 fps: decoded frames per
+second and forecasts per second end to end (decoding, resampling, forecasting, CSV), against
+the model-only figure, to show whether decoding starves the model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from ttczoo.models import create_model
+from ttczoo.stream import StreamingForecaster, TorchRuntime, prepare_frame
+from ttczoo.stream.model import LoadedModel
+from ttczoo.stream.overlay import OverlayStyle
+from ttczoo.stream.run import run_stream
+from ttczoo.stream.source import open_source
+
+NUM_FRAMES = 6
+# (label, backbone, backbone_args, fuser_args, head_args)
+MODELS = [
+    (
+        "resnet8 64px (quickstart)",
+        "resnet8",
+        {"image_size": 64, "in_channels": 3},
+        {"reduced_channels": 16},
+        {"hidden_features": 256},
+    ),
+    (
+        "resnet8 200px gray (DroNet)",
+        "resnet8",
+        {"image_size": 200, "in_channels": 1},
+        {"reduced_channels": 16},
+        {"hidden_features": 256},
+    ),
+    (
+        "resnet18 112px",
+        "resnet18",
+        {"image_size": 112},
+        {"reduced_channels": 16},
+        {"hidden_features": 512},
+    ),
+    (
+        "resnet18 224px",
+        "resnet18",
+        {"image_size": 224},
+        {"reduced_channels": 16},
+        {"hidden_features": 512},
+    ),
+    (
+        "vgg16 224px (msvgg6, paper)",
+        "vgg16",
+        {"image_size": 224},
+        {"reduced_channels": 16},
+        {"hidden_features": 2048},
+    ),
+]
+QUICK = {"resnet8 64px (quickstart)", "resnet18 112px"}
+
+
+def _net(backbone, backbone_args, fuser_args, head_args):
+    torch.manual_seed(0)
+    net = create_model(
+        backbone,
+        "concat",
+        "regression",
+        num_frames=NUM_FRAMES,
+        backbone_args=backbone_args,
+        fuser_args=fuser_args,
+        head_args=head_args,
+        target_mean=2.0,
+    )
+    return net.eval()
+
+
+def _frames(count: int, seed: int = 0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, 256, (480, 640, 3), dtype=np.uint8) for _ in range(count)]
+
+
+def _percentiles(times_ms: list[float]) -> tuple[float, float]:
+    return float(np.percentile(times_ms, 50)), float(np.percentile(times_ms, 95))
+
+
+def time_backbone(net, frames, repeats: int) -> float:
+    """p50 ms of one backbone pass on one prepared frame."""
+    runtime = TorchRuntime(net)
+    x = prepare_frame(frames[0], net.input_spec)[None]
+    out = []
+    for i in range(repeats + 3):
+        start = time.perf_counter()
+        runtime.encode(x)
+        if i >= 3:
+            out.append((time.perf_counter() - start) * 1e3)
+    return _percentiles(out)[0]
+
+
+def time_stream(forecaster: StreamingForecaster, frames, repeats: int) -> tuple[float, float]:
+    """p50, p95 ms of a push once the window is held (warm-up pushes left out)."""
+    out = []
+    for i in range(forecaster.span + 3 + repeats):
+        f = forecaster.push(frames[i % len(frames)])
+        if f is not None and i >= forecaster.span + 3:
+            out.append(f.latency_ms)
+    return _percentiles(out)
+
+
+def onnx_forecaster(net, folder: Path) -> StreamingForecaster | None:
+    try:
+        from ttczoo.export.onnx import export_onnx
+        from ttczoo.export.runtime import OnnxRuntime
+    except ImportError:
+        return None
+    model = LoadedModel(net=net, name="bench")
+    export_onnx(model, folder)
+    return StreamingForecaster.from_model(model, runtime=OnnxRuntime.from_dir(folder))
+
+
+def write_vga_video(path: Path, seconds: float, fps: float = 30.0) -> Path:
+    """A 640x480 video of a disc that grows, as someone walking up to the camera."""
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (640, 480))
+    rng = np.random.default_rng(0)
+    background = rng.integers(40, 200, (480, 640, 3), dtype=np.uint8)
+    for i in range(int(seconds * fps)):
+        frame = background.copy()
+        cv2.circle(frame, (320 + int(80 * np.sin(i / 20)), 260), 10 + i % 150, (60, 120, 200), -1)
+        writer.write(frame)
+    writer.release()
+    return path
+
+
+def end_to_end(net, seconds: float) -> dict[str, float]:
+    """The quickstart net on a 30 fps VGA file: frames/s and forecasts/s, decoding included."""
+    with tempfile.TemporaryDirectory() as tmp:
+        video = write_vga_video(Path(tmp) / "walk.mp4", seconds)
+        model = LoadedModel(net=net, name="bench")
+        # Decoding alone, for reference.
+        start, decoded = time.perf_counter(), 0
+        with open_source(video) as source:
+            for _ in source:
+                decoded += 1
+        decode_fps = decoded / (time.perf_counter() - start)
+        forecaster = StreamingForecaster.from_model(model)
+        with open_source(video) as source:
+            summary = run_stream(
+                source,
+                forecaster,
+                model_fps=10.0,
+                style=OverlayStyle("bench"),
+                csv_path=Path(tmp) / "f.csv",
+                progress=False,
+            )
+    return {
+        "frames": summary.frames,
+        "forecasts": summary.forecasts,
+        "decode_fps": decode_fps,
+        "frames_per_s": summary.frames / summary.wall_s,
+        "forecasts_per_s": summary.forecasts / summary.wall_s,
+        "video_s": seconds,
+        "wall_s": summary.wall_s,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="two models, fewer repeats")
+    parser.add_argument("--repeats", type=int, default=60)
+    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--no-onnx", action="store_true", help="leave the onnxruntime path out")
+    parser.add_argument("--video-s", type=float, default=30.0, help="length of the test video")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    repeats = 15 if args.quick else args.repeats
+    print(f"# streaming latency, N = {NUM_FRAMES}, 640x480 RGB frames in, batch 1")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, torch "
+        f"{torch.__version__}, {torch.get_num_threads()} threads\n"
+    )
+    print(
+        "| model | backbone p50 ms | cached p50 / p95 ms | cached / backbone | recomputed "
+        "p50 / p95 ms | onnx cached p50 / p95 ms | forecasts/s (cached) |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    quickstart = None
+    for label, backbone, b_args, f_args, h_args in MODELS:
+        if args.quick and label not in QUICK:
+            continue
+        net = _net(backbone, b_args, f_args, h_args)
+        quickstart = quickstart or net
+        n = max(8, repeats // 4) if backbone == "vgg16" else repeats
+        frames = _frames(8)
+        model = LoadedModel(net=net, name=label)
+        base = time_backbone(net, frames, n)
+        cached = time_stream(StreamingForecaster.from_model(model, cache=True), frames, n)
+        whole = time_stream(
+            StreamingForecaster.from_model(model, cache=False), frames, max(5, n // 3)
+        )
+        onnx = "-"
+        if not args.no_onnx:
+            with tempfile.TemporaryDirectory() as tmp:
+                f = onnx_forecaster(net, Path(tmp))
+                if f is not None:
+                    o = time_stream(f, frames, n)
+                    onnx = f"{o[0]:.2f} / {o[1]:.2f}"
+        print(
+            f"| {label} | {base:.2f} | {cached[0]:.2f} / {cached[1]:.2f} | "
+            f"{cached[0] / base:.2f} | {whole[0]:.2f} / {whole[1]:.2f} | {onnx} | "
+            f"{1e3 / cached[0]:.0f} |",
+            flush=True,
+        )
+    r = end_to_end(quickstart, 10.0 if args.quick else args.video_s)
+    print(
+        f"\nend to end, resnet8 64px on a {r['video_s']:.0f} s 30 fps 640x480 mp4 resampled to "
+        f"10 fps: {r['frames']} frames, {r['forecasts']} forecasts in {r['wall_s']:.2f} s"
+    )
+    print(f"- decoding alone: {r['decode_fps']:.0f} frames/s")
+    print(
+        f"- end to end: {r['frames_per_s']:.0f} frames/s decoded and handled, "
+        f"{r['forecasts_per_s']:.0f} forecasts/s ({r['frames_per_s'] / 30:.1f}x real time)"
+    )
+
+
+if __name__ == "__main__":
+    main()

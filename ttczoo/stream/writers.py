@@ -1,0 +1,114 @@
+"""Where a stream's forecasts go: a CSV flushed row by row, an overlay video, a window."""
+
+from __future__ import annotations
+
+import csv
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ttczoo.stream.predictor import FrameForecast
+
+__all__ = ["CSV_COLUMNS", "ForecastCSV", "OverlayVideo", "Window", "WindowUnavailable"]
+
+CSV_COLUMNS = ("frame", "time_s", "ttc_s", "ttc_lo", "ttc_hi", "p_event", "latency_ms")
+# Codecs OpenCV's own builds can always write, by container.
+_FOURCC = {".mp4": "mp4v", ".m4v": "mp4v", ".mov": "mp4v", ".avi": "MJPG", ".mkv": "MJPG"}
+
+
+def _cell(value: float | None, digits: int) -> str:
+    return "" if value is None else f"{value:.{digits}f}"
+
+
+class ForecastCSV:
+    """One row per forecast, flushed as it is written, so a killed stream keeps every row."""
+
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "w", newline="")  # noqa: SIM115 - closed by close()
+        self._writer = csv.writer(self._file)
+        self._writer.writerow(CSV_COLUMNS)
+        self.rows = 0
+
+    def write(self, frame: int, time_s: float, forecast: FrameForecast) -> None:
+        self._writer.writerow(
+            [
+                frame,
+                f"{time_s:.4f}",
+                _cell(forecast.ttc_s, 3),
+                _cell(forecast.ttc_lo, 3),
+                _cell(forecast.ttc_hi, 3),
+                _cell(forecast.p_event, 4),
+                f"{forecast.latency_ms:.2f}",
+            ]
+        )
+        self._file.flush()
+        self.rows += 1
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+
+
+class OverlayVideo:
+    """The overlay frames as a video of the source's size and rate (playable once closed)."""
+
+    def __init__(self, path: Path | str, *, fps: float, size: tuple[int, int]) -> None:
+        self.path = Path(path)
+        fourcc = _FOURCC.get(self.path.suffix.lower())
+        if fourcc is None:
+            raise ValueError(
+                f"{self.path}: cannot write a {self.path.suffix or 'suffix-less'} video; "
+                f"use one of {', '.join(sorted(_FOURCC))}"
+            )
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*fourcc), fps, size)
+        if not self._writer.isOpened():
+            raise ValueError(f"{self.path}: OpenCV cannot write a {fourcc} video there")
+        self.size, self.frames = size, 0
+
+    def write(self, frame_bgr: np.ndarray) -> None:
+        if (frame_bgr.shape[1], frame_bgr.shape[0]) != self.size:
+            # A source whose frame size changes mid-way (some streams): keep the video's size.
+            frame_bgr = cv2.resize(frame_bgr, self.size, interpolation=cv2.INTER_AREA)
+        self._writer.write(frame_bgr)
+        self.frames += 1
+
+    def close(self) -> None:
+        self._writer.release()
+
+
+class WindowUnavailable(RuntimeError):
+    """No window can be shown here (no display, or OpenCV built without a GUI)."""
+
+
+class Window:
+    """A live window of the overlay; ``q`` or Esc asks the stream to stop."""
+
+    def __init__(self, title: str) -> None:
+        if os.name != "nt" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise WindowUnavailable("--show needs a display (DISPLAY is not set)")
+        self.title = title
+        try:
+            cv2.namedWindow(title, cv2.WINDOW_NORMAL)
+        except cv2.error as e:
+            raise WindowUnavailable(
+                "--show needs OpenCV with a GUI: this one is a headless build (pip install "
+                f"opencv-python instead of opencv-python-headless) ({str(e).strip()[:80]})"
+            ) from None
+
+    def show(self, frame_bgr: np.ndarray) -> bool:
+        """Show a frame; False when the user asked to stop."""
+        cv2.imshow(self.title, frame_bgr)
+        return (cv2.waitKey(1) & 0xFF) not in (ord("q"), 27)
+
+    def close(self) -> None:
+        try:
+            cv2.destroyWindow(self.title)
+        except cv2.error:
+            pass
