@@ -1,0 +1,129 @@
+"""An export folder's ONNX graphs on onnxruntime (CPU), behind the streaming :class:`Runtime`.
+
+    encode: (n, C, H, W) normalised frames       -> (n, C', h, w)   encoder.onnx  (frame-wise)
+    fuse:   (B, T', C', h, w) cached feature maps -> (B, K)          fuser_head.onnx
+    whole:  (B, T, C, H, W) normalised window     -> (B, K)          net.onnx
+
+Torch tensors in and out. Besides the graphs it holds what a forecaster needs to decode: the head
+rebuilt from ``export.json`` and ``head.safetensors``, the target mean, the input spec, frames,
+stride, fps, horizon, level and alarm threshold.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ttczoo.export.common import ExportError, build_head, input_spec_of, read_metadata
+from ttczoo.models.forecast import Forecast, decode_forecast
+from ttczoo.models.heads import Head
+from ttczoo.models.spec import InputSpec
+
+__all__ = ["OnnxRuntime"]
+
+
+class OnnxRuntime:
+    """The graphs of an ONNX export folder, each session opened on its first call.
+
+    Args:
+        folder: The export folder (``python -m ttczoo export MODEL --out DIR``).
+        metadata: Its ``export.json``.
+        head: The rebuilt head, in eval mode.
+        threads: Intra-op threads per session (None: onnxruntime's default, every core).
+
+    Attributes:
+        name: ``"onnx"``, the runtime's name (``model_name`` is the model's).
+        frame_wise: True when there is a per-frame encoder, so features can be cached.
+        model_name, input_spec, num_frames, frame_stride, fps, horizon_s, target_mean, level,
+        event_threshold: As exported (``target_mean`` a 0-d float tensor, as the net's).
+    """
+
+    name = "onnx"
+
+    def __init__(
+        self, folder: Path, metadata: dict[str, Any], head: Head, *, threads: int | None = None
+    ) -> None:
+        self.folder, self.metadata, self.head, self.threads = folder, metadata, head, threads
+        self.frame_wise = bool(metadata["frame_wise"]) and "encoder" in metadata["graphs"]
+        self.model_name: str = metadata["name"]
+        self.input_spec: InputSpec = input_spec_of(metadata)
+        self.num_frames = int(metadata["num_frames"])
+        self.frame_stride = int(metadata["input"]["frame_stride"])
+        self.fps = float(metadata["input"]["fps"])
+        self.horizon_s = float(metadata["horizon_s"])
+        self.target_mean = torch.tensor(float(metadata["target_mean"]), dtype=torch.float32)
+        self.level = float(metadata["level"])
+        threshold = metadata.get("event_threshold")
+        self.event_threshold = None if threshold is None else float(threshold)
+        self._sessions: dict[str, Any] = {}
+
+    @classmethod
+    def from_dir(cls, folder: str | Path, *, threads: int | None = None) -> OnnxRuntime:
+        """Open an export folder.
+
+        Raises:
+            ExportError: Not an ONNX export folder, a graph file missing, or a head that
+                cannot be rebuilt.
+        """
+        from safetensors import SafetensorError
+        from safetensors.torch import load_file
+
+        folder = Path(folder)
+        metadata = read_metadata(folder, graph_format="onnx")
+        for entry in metadata["graphs"].values():
+            if not (folder / entry["file"]).is_file():
+                raise ExportError(f"{folder}: {entry['file']} is missing (export again)")
+        head_meta = metadata["head"]
+        try:
+            state = load_file(str(folder / head_meta["weights"]))
+        except (OSError, SafetensorError) as e:
+            raise ExportError(f"{folder}: head weights unreadable ({e})") from e
+        head = build_head(head_meta, state, float(metadata["horizon_s"]))
+        return cls(folder, metadata, head, threads=threads)
+
+    def __repr__(self) -> str:
+        return f"OnnxRuntime({str(self.folder)!r}, model={self.model_name!r})"
+
+    def _run(self, graph: str, x: Tensor) -> Tensor:
+        session = self._sessions.get(graph)
+        if session is None:
+            import onnxruntime as ort
+
+            options = ort.SessionOptions()
+            if self.threads is not None:
+                options.intra_op_num_threads = int(self.threads)
+            file = self.folder / self.metadata["graphs"][graph]["file"]
+            session = ort.InferenceSession(str(file), options, providers=["CPUExecutionProvider"])
+            self._sessions[graph] = session
+        array = np.ascontiguousarray(x.detach().to("cpu", torch.float32).numpy())
+        name = self.metadata["graphs"][graph]["input"]["name"]
+        return torch.from_numpy(session.run(None, {name: array})[0])
+
+    def encode(self, frames: Tensor) -> Tensor:
+        """``(n, C, H, W)`` normalised frames -> ``(n, C', h, w)`` feature maps."""
+        if not self.frame_wise:
+            why = self.metadata.get("skipped", {}).get("encoder", "no encoder.onnx")
+            raise TypeError(f"{self.model_name}: {why}")
+        return self._run("encoder", frames)
+
+    def fuse(self, features: Tensor) -> Tensor:
+        """``(B, T', C', h, w)`` cached feature maps -> prediction ``(B, K)``."""
+        return self._run("fuser_head", features)
+
+    def whole(self, clip: Tensor) -> Tensor:
+        """``(B, T, C, H, W)`` normalised window -> prediction ``(B, K)``."""
+        return self._run("net", clip)
+
+    def decode(self, prediction: Tensor, *, level: float | None = None) -> Forecast:
+        """A prediction in seconds, interval (at ``level``, default the export's) and P(event)."""
+        return decode_forecast(
+            self.head,
+            prediction,
+            self.target_mean,
+            level=self.level if level is None else level,
+            horizon_s=self.horizon_s,
+        )
