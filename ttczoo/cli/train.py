@@ -10,6 +10,10 @@ or a later ``--config`` / dotted override, win). The default data source is the 
 ``--config`` files and overrides win. Parts are checked by building the net on the meta device
 before anything is instantiated, so a wrong name, keyword or size fails before the data (maybe a
 synthetic world) is generated.
+
+``test`` (and ``fit --test_after_fit true``) writes ``bucket_mae.png``, ``ttc_over_time.png`` and
+``error_hist.png`` into the run folder and logs them to wandb (``--test_plots.enabled false``:
+none).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 import ttczoo.world  # noqa: F401 - its sources (SyntheticWorld, Benchmark) by short class_path
 import ttczoo.zoo  # registers the zoo: weights source (zoo:NAME references)
-from ttczoo.callbacks import PredictionCSVWriter
+from ttczoo.callbacks import PredictionCSVWriter, TestPlots
 from ttczoo.cli import DEFAULT_SOURCE, MODEL_TO_DATA
 from ttczoo.data.datamodule import ClipDataModule
 from ttczoo.models import create_model
@@ -45,7 +49,7 @@ TRAINER_DEFAULTS = {
 
 
 class TTCCLI(LightningCLI):
-    """LightningCLI with the model → data links, checkpointing and test-after-fit."""
+    """LightningCLI with the model → data links, checkpointing, test-after-fit and test plots."""
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         for key in MODEL_TO_DATA:
@@ -62,6 +66,9 @@ class TTCCLI(LightningCLI):
             }
         )
         parser.add_lightning_class_args(PredictionCSVWriter, "prediction_writer")
+        # test (and fit --test_after_fit) writes its plots into the run folder; opt out with
+        # --test_plots.enabled false
+        parser.add_lightning_class_args(TestPlots, "test_plots")
         parser.add_argument(
             "--test_after_fit",
             type=bool,
