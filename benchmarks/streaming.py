@@ -12,8 +12,9 @@ fuser and head, and decoding seconds. Per model it prints:
 - ``cached``: :class:`~ttczoo.stream.StreamingForecaster` with the feature cache, p50 / p95,
   and the ratio of its p50 to the backbone pass (goal <= 1.15);
 - ``recomputed``: the same forecaster with ``cache=False`` (N backbone passes per frame);
-- ``onnx``: the cached path on onnxruntime (the exported encoder and fuser + head graphs);
-- forecasts/s at the cached p50.
+- forecasts/s at the cached p50;
+- ``onnx``: the exported encoder alone, the cached path on onnxruntime (encoder and fuser + head
+  graphs; frames still prepared and forecasts decoded in torch), its ratio and forecasts/s.
 
 Then the quickstart model on a 30 fps 640x480 video file resampled to 10 fps: decoded frames per
 second and forecasts per second end to end (decoding, resampling, forecasting, CSV), against
@@ -106,9 +107,9 @@ def _percentiles(times_ms: list[float]) -> tuple[float, float]:
     return float(np.percentile(times_ms, 50)), float(np.percentile(times_ms, 95))
 
 
-def time_backbone(net, frames, repeats: int) -> float:
-    """p50 ms of one backbone pass on one prepared frame."""
-    runtime = TorchRuntime(net)
+def time_backbone(net, frames, repeats: int, runtime=None) -> float:
+    """p50 ms of one backbone pass on one prepared frame (PyTorch eager unless given)."""
+    runtime = runtime if runtime is not None else TorchRuntime(net)
     x = prepare_frame(frames[0], net.input_spec)[None]
     out = []
     for i in range(repeats + 3):
@@ -203,9 +204,10 @@ def main() -> None:
     )
     print(
         "| model | backbone p50 ms | cached p50 / p95 ms | cached / backbone | recomputed "
-        "p50 / p95 ms | onnx cached p50 / p95 ms | forecasts/s (cached) |"
+        "p50 / p95 ms | forecasts/s | onnx encoder p50 ms | onnx cached p50 / p95 ms | "
+        "onnx cached / encoder | onnx forecasts/s |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     quickstart = None
     for label, backbone, b_args, f_args, h_args in MODELS:
         if args.quick and label not in QUICK:
@@ -220,17 +222,26 @@ def main() -> None:
         whole = time_stream(
             StreamingForecaster.from_model(model, cache=False), frames, max(5, n // 3)
         )
-        onnx = "-"
+        onnx = "- | - | - | -"
         if not args.no_onnx:
             with tempfile.TemporaryDirectory() as tmp:
                 f = onnx_forecaster(net, Path(tmp))
                 if f is not None:
+                    # As stream --runtime onnx: torch (frame preparation, decoding) on one
+                    # thread, so that its idle threads do not spin against onnxruntime's.
+                    threads = torch.get_num_threads()
+                    torch.set_num_threads(1)
+                    encoder = time_backbone(net, frames, n, runtime=f.runtime)
                     o = time_stream(f, frames, n)
-                    onnx = f"{o[0]:.2f} / {o[1]:.2f}"
+                    torch.set_num_threads(threads)
+                    onnx = (
+                        f"{encoder:.2f} | {o[0]:.2f} / {o[1]:.2f} | {o[0] / encoder:.2f} | "
+                        f"{1e3 / o[0]:.0f}"
+                    )
         print(
             f"| {label} | {base:.2f} | {cached[0]:.2f} / {cached[1]:.2f} | "
-            f"{cached[0] / base:.2f} | {whole[0]:.2f} / {whole[1]:.2f} | {onnx} | "
-            f"{1e3 / cached[0]:.0f} |",
+            f"{cached[0] / base:.2f} | {whole[0]:.2f} / {whole[1]:.2f} | "
+            f"{1e3 / cached[0]:.0f} | {onnx} |",
             flush=True,
         )
     r = end_to_end(quickstart, 10.0 if args.quick else args.video_s)

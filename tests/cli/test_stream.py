@@ -200,6 +200,46 @@ def test_a_slow_source_is_noted_once_and_its_frames_repeated(tmp_path):
         log=notes.append,
     )
     assert len(notes) == 1 and "5 fps, fewer than the model's 10" in notes[0]
-    # 6 frames at 5 fps fill 11 model ticks: forecasts from the frame that completes 6 of them.
-    assert [int(r["frame"]) for r in rows(tmp_path / "f.csv")] == [3, 4, 5]
+    # A live source at 5 fps: the first frame stands for one tick, the second for the one it
+    # left and its own two, each later one for two; the 6th tick is filled by frame 2.
+    assert [int(r["frame"]) for r in rows(tmp_path / "f.csv")] == [2, 3, 4, 5]
     assert summary.frames == 6
+
+
+def test_the_onnx_runtime_streams_the_torch_forecasts(tmp_path):
+    video = write_video(tmp_path / "walk.mp4", 30, fps=30.0)
+    main(["stream", str(video), "--model", ZOO, "--csv", str(tmp_path / "t.csv"), "--quiet"])
+    main(
+        [
+            "stream",
+            str(video),
+            "--model",
+            ZOO,
+            "--runtime",
+            "onnx",
+            "--csv",
+            str(tmp_path / "o.csv"),
+            "--quiet",
+        ]
+    )
+    main(["export", ZOO, "--format", "onnx", "--out", str(tmp_path / "export")])
+    main(
+        [
+            "stream",
+            str(video),
+            "--onnx_dir",
+            str(tmp_path / "export"),
+            "--csv",
+            str(tmp_path / "d.csv"),
+            "--quiet",
+        ]
+    )
+    torch_rows = rows(tmp_path / "t.csv")
+    for other in ("o.csv", "d.csv"):
+        got = rows(tmp_path / other)
+        assert [r["frame"] for r in got] == [r["frame"] for r in torch_rows]
+        for a, b in zip(torch_rows, got):
+            for key in ("ttc_s", "ttc_lo", "ttc_hi", "p_event"):
+                assert abs(float(a[key]) - float(b[key])) <= 1e-3, (other, key)  # CSV rounding
+    with pytest.raises(SystemExit, match="give --model or --onnx_dir"):
+        main(["stream", str(video), "--model", ZOO, "--onnx_dir", str(tmp_path / "export")])

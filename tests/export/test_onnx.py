@@ -118,7 +118,13 @@ def hazard_export(tmp_path_factory):
     """A tiny hazard net exported as a calibrated model: (LoadedModel, folder)."""
     net = build("resnet8", "concat", "hazard")
     loaded = LoadedModel(
-        net, name="tiny-hazard", level=0.8, event_threshold=0.4, fps=15.0, frame_stride=2
+        net,
+        name="tiny-hazard",
+        level=0.8,
+        event_threshold=0.4,
+        fps=15.0,
+        frame_stride=2,
+        store_size=48,
     )
     folder = tmp_path_factory.mktemp("hazard")
     export_onnx(loaded, folder, architecture={"backbone_args": TINY_BACKBONE})
@@ -139,7 +145,9 @@ def test_metadata_says_what_a_runtime_needs(hazard_export) -> None:
         "normalised": True,
         "fps": 15.0,
         "frame_stride": 2,
+        "store_size": 48,
     }
+    assert meta["coverage"] == 0.9
     assert meta["num_frames"] == NUM_FRAMES and meta["feature_shape"] == [3, 128, 1, 1]
     assert (meta["level"], meta["event_threshold"]) == (0.8, 0.4)
     assert meta["target_mean"] == 2.0 and meta["horizon_s"] == 6.0
@@ -185,6 +193,7 @@ def test_the_runtime_exposes_what_a_forecaster_decodes_with(hazard_export) -> No
     assert runtime.input_spec == net.input_spec == InputSpec((32, 32), 3, (0,) * 3, (1,) * 3)
     assert (runtime.num_frames, runtime.frame_stride, runtime.fps) == (NUM_FRAMES, 2, 15.0)
     assert (runtime.level, runtime.event_threshold, runtime.horizon_s) == (0.8, 0.4, 6.0)
+    assert (runtime.coverage, runtime.store_size) == (0.9, 48)
     assert float(runtime.target_mean) == float(net.target_mean) == 2.0
     head = runtime.head
     assert type(head) is type(net.head) and not head.training

@@ -3,6 +3,7 @@ registered part; frames are prepared as the net's own input adapter prepares a c
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -153,15 +154,26 @@ def test_a_streamed_forecast_is_the_nets_on_the_same_frames():
     assert stream.held == 0 and stream.push(seq[0]) is None
 
 
-def test_prepare_frame_squashes_the_whole_frame_by_area_and_normalises_like_the_net():
+def test_prepare_frame_squashes_the_whole_frame_and_resizes_like_the_net():
     net = create_model("resnet8", "concat", "regression", num_frames=3, backbone_args=TINY)
     frame = np.zeros((48, 64, 3), dtype=np.uint8)
     frame[:, :32] = 255  # the left half white: squashed, not cropped, it stays the left half
     x = prepare_frame(frame, net.input_spec)
     assert x.shape == (3, 16, 16)
+    # The net's own input adapter on the same frame as a clip (it resizes in float; the frame
+    # path on uint8, so they differ by rounding only).
+    clip = torch.from_numpy(frame).permute(2, 0, 1)[None, None]
+    expected = net.preprocess(clip)[0, 0]
+    one_level = 1 / (255 * min(net.input_spec.std))
+    assert (x - expected).abs().max() <= one_level
     white = net.input_spec.normalize(torch.full((1, 1, 3, 16, 16), 255, dtype=torch.uint8))[0, 0]
-    assert torch.allclose(x[:, :, :8], white[:, :, :8])
-    assert not torch.allclose(x[:, :, 8:], white[:, :, 8:])
+    assert torch.allclose(x[:, :, :7], white[:, :, :7])
+    black = net.input_spec.normalize(torch.zeros((1, 1, 3, 16, 16), dtype=torch.uint8))[0, 0]
+    assert torch.allclose(x[:, :, 9:], black[:, :, 9:])
+    # store_size: area averaging to that side first, as the training loader's image_size did.
+    stored = cv2.resize(frame, (24, 24), interpolation=cv2.INTER_AREA)
+    via = net.preprocess(torch.from_numpy(stored).permute(2, 0, 1)[None, None])[0, 0]
+    assert (prepare_frame(frame, net.input_spec, store_size=24) - via).abs().max() <= one_level
     gray = create_model(
         "resnet8",
         "concat",

@@ -14,10 +14,19 @@ from tests.data.helpers import read_stamp, write_images, write_video
 from ttczoo.stream.source import Resampler, SourceBroken, SourceError, open_source
 
 
-def kept(times, fps=10.0) -> list[int]:
+def kept(times, fps=10.0, source_fps=None) -> list[int]:
     """Indices of the frames a resampler keeps (a repeated frame counted once per tick)."""
-    r = Resampler(fps)
+    r = Resampler(fps, source_fps)
     return [i for i, t in enumerate(times) for _ in range(r.ticks(t))]
+
+
+def ingest_picks(count: int, source_fps: float, fps: float = 10.0) -> list[int]:
+    """The source frames video ingestion keeps: output frame j takes floor(j * ratio)."""
+    ratio, picks, j = source_fps / fps, [], 0
+    while (i := int(np.floor(j * ratio + 1e-6))) < count:
+        picks.append(i)
+        j += 1
+    return picks
 
 
 def test_a_30fps_video_keeps_every_third_frame_by_its_timestamps(tmp_path):
@@ -29,38 +38,25 @@ def test_a_30fps_video_keeps_every_third_frame_by_its_timestamps(tmp_path):
     assert [f.index for f in frames] == list(range(30))
     assert [read_stamp(f.rgb) for f in frames] == list(range(30)), "RGB frames in order"
     np.testing.assert_allclose([f.time_s for f in frames], np.arange(30) / 30.0, atol=1e-6)
-    assert kept([f.time_s for f in frames]) == list(range(0, 30, 3))
+    assert kept([f.time_s for f in frames], source_fps=30.0) == list(range(0, 30, 3))
+
+
+@pytest.mark.parametrize("source_fps", [30.0, 29.97, 25.0, 15.0, 12.5, 10.0, 7.0, 5.0])
+def test_the_resampler_keeps_the_frames_ingestion_keeps(source_fps):
+    times = np.arange(120) / source_fps
+    expected = ingest_picks(120, source_fps)
+    assert kept(times, source_fps=source_fps) == expected
+    # A source that declares no rate (a live one): the gap between frames stands in for it,
+    # from the second frame on (the first covers one tick; the second takes any it left).
+    unknown = kept(times)
+    assert len(unknown) == len(expected) and unknown[3:] == expected[3:]
 
 
 def test_resampling_follows_timestamps_not_frame_counts():
-    # A variable-rate source: a burst, then a gap of 0.35 s (three ticks pass: the frame after
-    # the gap stands for them, so the model's frames stay 0.1 s apart).
+    # A variable-rate source: a burst, then a gap of 0.35 s. Each frame stands for the ticks
+    # until the next one; the frame after the gap takes the ticks the gap skipped past.
     times = [0.0, 0.02, 0.04, 0.1, 0.12, 0.2, 0.55, 0.6]
     assert kept(times) == [0, 3, 5, 6, 6, 6, 7]
-    assert kept(np.arange(50) / 25.0) == [
-        0,
-        3,
-        5,
-        8,
-        10,
-        13,
-        15,
-        18,
-        20,
-        23,
-        25,
-        28,
-        30,
-        33,
-        35,
-        38,
-        40,
-        43,
-        45,
-        48,
-    ]
-    # A 5 fps source: each frame after the first stands for the tick before it and its own.
-    assert kept(np.arange(10) / 5.0) == [0] + [i for i in range(1, 10) for _ in range(2)]
     with pytest.raises(ValueError, match="fps must be positive"):
         Resampler(0)
 

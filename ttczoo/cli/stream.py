@@ -6,8 +6,8 @@
     python -m ttczoo stream walk.mp4 --runtime onnx              # the exported ONNX graphs
 
 Frames are resampled to the model's rate by their timestamps, prepared as training prepared
-them (the whole frame squashed to the model's square input by area averaging, no crop; RGB;
-the model's mean/std), and once the model's window is held every kept frame gives a forecast:
+them (the whole frame squashed to the model's square input, no crop; RGB, or grey for a grey
+net; the model's mean/std), and once the model's window is held every kept frame gives a forecast:
 a row ``frame, time_s, ttc_s, ttc_lo, ttc_hi, p_event, latency_ms`` of the CSV, flushed as it
 goes. For frame-wise backbones each new frame costs one backbone pass: the last frames' feature
 maps are cached (``--cache false`` recomputes the window, the reference).
@@ -33,7 +33,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("source", help="a video file, an image folder, a camera index (0) or a URL")
     p.add_argument(
         "--model",
-        default=DEFAULT_MODEL,
+        default=None,
         help=f"zoo:NAME or a checkpoint (.ckpt) written by fit (default {DEFAULT_MODEL})",
     )
     p.add_argument(
@@ -63,8 +63,8 @@ def _parser() -> argparse.ArgumentParser:
         "--onnx_dir",
         type=Path,
         default=None,
-        help="an export folder (python -m ttczoo export) for --runtime onnx; default: "
-        "export the model into the cache first",
+        help="run this export folder (python -m ttczoo export) on onnxruntime instead of "
+        "--model; --runtime onnx alone exports --model into the cache first",
     )
     p.add_argument(
         "--cache",
@@ -76,14 +76,14 @@ def _parser() -> argparse.ArgumentParser:
         "--source_fps",
         type=float,
         default=None,
-        help="the source's rate when its timestamps are missing (image folders: 10)",
+        help="the source's frame rate, over its timestamps (image folders: default 10)",
     )
     p.add_argument(
         "--store_size",
         type=int,
         default=None,
-        help="resize frames to this square size first, as the training recordings "
-        "were stored (default: straight to the model's input size)",
+        help="area-resize frames to this square side first, as training did (default: "
+        "a checkpoint's data.image_size, else straight to the model's input size)",
     )
     p.add_argument(
         "--timeout_s",
@@ -112,51 +112,99 @@ def _default_csv(source: str) -> Path:
     return Path("runs") / "stream" / (re.sub(r"[^\w.-]+", "_", stem) + ".csv")
 
 
-def _runtime(args, loaded):
-    if args.runtime == "torch":
+def _torch_threads(threads: int | None) -> None:
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)  # the process's: frame preparation and decoding too
+
+
+def _forecaster(args):
+    """The forecaster and what the overlay says of its model: (forecaster, name, threshold,
+    coverage, horizon_s, fps)."""
+    from ttczoo.stream.model import load_model
+    from ttczoo.stream.predictor import StreamingForecaster
+
+    if args.onnx_dir is not None:
+        # The export describes its model (head, mean, level, frames): --model is not needed.
+        from ttczoo.export.runtime import OnnxRuntime
+
+        if args.model is not None:
+            raise ValueError("give --model or --onnx_dir (an export carries its model), not both")
+        runtime = OnnxRuntime.from_dir(args.onnx_dir, threads=args.threads)
+        forecaster = StreamingForecaster.from_runtime(
+            runtime, cache=args.cache, store_size=args.store_size
+        )
+        return (
+            forecaster,
+            runtime.model_name,
+            runtime.event_threshold,
+            runtime.coverage,
+            runtime.horizon_s,
+            runtime.fps,
+        )
+    loaded = load_model(args.model or DEFAULT_MODEL)
+    if args.runtime == "onnx":
+        from ttczoo.export.onnx import cached_export
+        from ttczoo.export.runtime import OnnxRuntime
+
+        runtime = OnnxRuntime.from_dir(cached_export(loaded), threads=args.threads)
+    else:
         from ttczoo.stream.runtime import TorchRuntime
 
-        return TorchRuntime(loaded.net, device=args.device, threads=args.threads)
-    from ttczoo.export.runtime import OnnxRuntime
-
-    folder = args.onnx_dir
-    if folder is None:
-        from ttczoo.export.onnx import cached_export
-
-        folder = cached_export(loaded)
-    return OnnxRuntime.from_dir(folder, threads=args.threads)
+        runtime = TorchRuntime(loaded.net, device=args.device)
+    forecaster = StreamingForecaster.from_model(
+        loaded, runtime=runtime, cache=args.cache, store_size=args.store_size
+    )
+    return (
+        forecaster,
+        loaded.name,
+        loaded.event_threshold,
+        loaded.coverage,
+        loaded.horizon_s,
+        loaded.fps,
+    )
 
 
 def main(argv: list[str]) -> None:
     args = _parser().parse_args(argv)
-    from ttczoo.stream.model import ModelLoadError, load_model
+    if args.onnx_dir is not None:
+        args.runtime = "onnx"
+    try:
+        _stream(args)
+    except KeyboardInterrupt:
+        # Ctrl-C while the model loads, the export runs or a camera opens: nothing to close.
+        print("stopped", file=sys.stderr)
+        raise SystemExit(130) from None
+
+
+def _stream(args) -> None:
+    from ttczoo.stream.model import ModelLoadError
     from ttczoo.stream.overlay import OverlayStyle
-    from ttczoo.stream.predictor import StreamingForecaster
     from ttczoo.stream.run import run_stream
     from ttczoo.stream.source import SourceError, open_source
     from ttczoo.stream.writers import WindowUnavailable
 
+    # On onnxruntime, torch only prepares frames and decodes (tiny): one thread, so that idle
+    # torch threads do not spin on the cores onnxruntime works on (25 % faster at 224 px).
+    _torch_threads(args.threads if args.runtime == "torch" else 1)
     try:
-        loaded = load_model(args.model)
-        runtime = _runtime(args, loaded)
+        forecaster, name, threshold, coverage, horizon_s, model_fps = _forecaster(args)
         source = open_source(args.source, source_fps=args.source_fps, timeout_s=args.timeout_s)
-    except (ModelLoadError, SourceError, ValueError, FileNotFoundError) as e:
+    except (ModelLoadError, SourceError, ValueError, OSError) as e:
         raise SystemExit(f"error: {e}") from None
-    forecaster = StreamingForecaster.from_model(
-        loaded, runtime=runtime, cache=args.cache, store_size=args.store_size
-    )
     style = OverlayStyle(
-        loaded.name,
-        event_threshold=loaded.event_threshold,
-        level=loaded.coverage if forecaster.level is not None else None,
-        horizon_s=loaded.horizon_s,
+        name,
+        event_threshold=threshold,
+        level=coverage if forecaster.level is not None else None,
+        horizon_s=horizon_s,
     )
     csv_path = args.csv or _default_csv(args.source)
     try:
         summary = run_stream(
             source,
             forecaster,
-            model_fps=loaded.fps,
+            model_fps=model_fps,
             style=style,
             csv_path=csv_path,
             overlay_path=args.out,
@@ -164,21 +212,25 @@ def main(argv: list[str]) -> None:
             progress=not args.quiet,
             max_frames=args.max_frames,
         )
-    except (WindowUnavailable, ValueError) as e:
+    except (WindowUnavailable, ValueError, OSError) as e:
         raise SystemExit(f"error: {e}") from None
+    written = [str(csv_path)] + ([str(args.out)] if args.out is not None else [])
     if args.plot is not None and summary.forecasts:
         from ttczoo.plots import plot_stream_csv
 
-        plot_stream_csv(csv_path, args.plot, title=f"{loaded.name} on {source.name}")
+        plot_stream_csv(csv_path, args.plot, title=f"{name} on {source.name}")
+        written.append(str(args.plot))
+    elif args.plot is not None:
+        print(f"note: no forecast was made, so no plot ({args.plot})", file=sys.stderr)
     if not args.quiet or summary.stopped != "end":
         mode = "cached features" if forecaster.cache else "whole window"
         print(
             f"{source.name}: {summary.frames} frames, {summary.forecasts} forecasts "
-            f"({runtime.name}, {mode}); latency p50 {summary.latency_percentile(50):.1f} ms, "
-            f"p95 {summary.latency_percentile(95):.1f} ms; {summary.fps:.1f} frames/s end to end",
+            f"({forecaster.runtime.name}, {mode}); latency p50 "
+            f"{summary.latency_percentile(50):.1f} ms, p95 {summary.latency_percentile(95):.1f} "
+            f"ms; {summary.fps:.1f} frames/s end to end",
             file=sys.stderr,
         )
-        written = [str(csv_path)] + [str(p) for p in (args.out, args.plot) if p is not None]
         print(f"wrote {', '.join(written)}", file=sys.stderr)
     if summary.stopped == "broken":
         raise SystemExit(f"error: {summary.error}; the files hold every frame before it")

@@ -60,7 +60,7 @@ HEAD_WEIGHTS = "head.safetensors"
 # Head keywords the other parts and the data wire (create_model): never read off the head.
 _WIRED_HEAD_KWARGS = ("in_features", "target_mean", "horizon_s")
 # A graph's output may differ from PyTorch's by float reordering only.
-_RTOL, _ATOL = 1e-3, 1e-4
+_RTOL, _ATOL = 1e-5, 1e-4
 
 
 class ExportError(ValueError):
@@ -390,6 +390,8 @@ def export_metadata(
             "normalised": True,
             "fps": float(loaded.fps),
             "frame_stride": int(loaded.frame_stride),
+            # Frames were area-resized to this square side before the net's own resize.
+            "store_size": loaded.store_size,
         },
         "num_frames": int(net.num_frames),
         "frame_wise": bool(net.backbone.frame_wise),
@@ -397,6 +399,7 @@ def export_metadata(
         "horizon_s": float(loaded.horizon_s),
         "target_mean": float(net.target_mean),
         "level": float(loaded.level),
+        "coverage": float(loaded.coverage),
         "event_threshold": loaded.event_threshold,
         "model": _architecture(net, architecture),
     }

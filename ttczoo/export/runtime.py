@@ -39,10 +39,14 @@ class OnnxRuntime:
         name: ``"onnx"``, the runtime's name (``model_name`` is the model's).
         frame_wise: True when there is a per-frame encoder, so features can be cached.
         model_name, input_spec, num_frames, frame_stride, fps, horizon_s, target_mean, level,
-        event_threshold: As exported (``target_mean`` a 0-d float tensor, as the net's).
+        coverage, event_threshold, store_size: As exported (``target_mean`` a 0-d float
+            tensor, as the net's).
     """
 
     name = "onnx"
+    # Frames are prepared and forecasts decoded in torch around these graphs: give torch one
+    # thread (torch.set_num_threads(1), as ``stream --runtime onnx`` does), else its idle
+    # threads spin on the cores onnxruntime works on.
 
     def __init__(
         self, folder: Path, metadata: dict[str, Any], head: Head, *, threads: int | None = None
@@ -57,6 +61,9 @@ class OnnxRuntime:
         self.horizon_s = float(metadata["horizon_s"])
         self.target_mean = torch.tensor(float(metadata["target_mean"]), dtype=torch.float32)
         self.level = float(metadata["level"])
+        self.coverage = float(metadata.get("coverage", 0.9))
+        store = metadata["input"].get("store_size")
+        self.store_size = None if store is None else int(store)
         threshold = metadata.get("event_threshold")
         self.event_threshold = None if threshold is None else float(threshold)
         self._sessions: dict[str, Any] = {}
@@ -94,8 +101,12 @@ class OnnxRuntime:
             import onnxruntime as ort
 
             options = ort.SessionOptions()
+            # onnxruntime's default is a thread per physical core; no spin-waiting between
+            # runs, which would take those cores from torch's frame preparation and decoding.
             if self.threads is not None:
                 options.intra_op_num_threads = int(self.threads)
+            options.inter_op_num_threads = 1
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
             file = self.folder / self.metadata["graphs"][graph]["file"]
             session = ort.InferenceSession(str(file), options, providers=["CPUExecutionProvider"])
             self._sessions[graph] = session

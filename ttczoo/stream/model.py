@@ -42,6 +42,8 @@ class LoadedModel:
         horizon_s: The task's horizon the net forecasts within.
         fps: Frame rate of its training frames.
         frame_stride: Gap between a window's frames, in frames at ``fps``.
+        store_size: Square side the training loader resized frames to (``data.image_size``) before
+            the net's own resize; None when it served them as stored.
     """
 
     net: TTCNet = field(repr=False)
@@ -52,6 +54,7 @@ class LoadedModel:
     horizon_s: float = HORIZON_S
     fps: float = FPS
     frame_stride: int = 1
+    store_size: int | None = None
 
 
 def load_model(reference: str | Path) -> LoadedModel:
@@ -153,6 +156,7 @@ def _from_checkpoint(path: Path) -> LoadedModel:
         horizon_s=horizon_s,
         fps=float(data.get("fps") or FPS),
         frame_stride=int(data.get("frame_stride") or 1),
+        store_size=int(data["image_size"]) if data.get("image_size") else None,
     )
 
 

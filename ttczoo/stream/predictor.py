@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from ttczoo.models.forecast import decode_forecast
@@ -35,20 +36,26 @@ __all__ = ["FrameForecast", "StreamingForecaster", "prepare_frame"]
 def prepare_frame(frame: np.ndarray, spec: InputSpec, store_size: int | None = None) -> Tensor:
     """An RGB uint8 frame ``(H, W, 3)`` of any size -> the net's normalised input ``(C, h, w)``.
 
-    As video ingestion stores frames: the whole frame is resized to a square by area averaging
-    (no crop, so a 4:3 frame is squashed to 1:1), to ``store_size`` when given (the size the
-    training recordings were stored at) else straight to the net's input size; the net's own
-    resize, grey conversion and mean/std normalisation follow.
+    The whole frame is resized to the net's input (no crop: a 4:3 frame is squashed to the
+    square input) with the antialiased bilinear filter the net's own input adapter uses for a
+    clip of another size, then turned grey when the net takes grey and normalised by its mean
+    and std. ``store_size`` first resizes to that square side by area averaging, as the training
+    loader did with ``data.image_size`` (and video ingestion with its ``store_size``).
     """
     if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
         raise ValueError(
             f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {tuple(frame.shape)}"
         )
-    h, w = (store_size, store_size) if store_size else spec.image_size
-    if frame.shape[:2] != (h, w):
-        frame = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA)
-    clip = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None, None]
-    return spec.normalize(clip)[0, 0]
+    if store_size:
+        frame = cv2.resize(frame, (store_size, store_size), interpolation=cv2.INTER_AREA)
+    x = torch.from_numpy(np.ascontiguousarray(frame)).permute(2, 0, 1)[None]
+    if tuple(x.shape[2:]) != spec.image_size:
+        # On uint8 (channels-last) torch takes its vectorised path: ~4x cheaper than OpenCV's
+        # area filter for a VGA frame, and the same filter as the net's own resize.
+        x = F.interpolate(
+            x, size=spec.image_size, mode="bilinear", antialias=True, align_corners=False
+        )
+    return spec.normalize(x[None])[0, 0]
 
 
 @dataclass(frozen=True)
@@ -134,7 +141,26 @@ class StreamingForecaster:
             level=model.level if net.head.has_variance else None,
             horizon_s=model.horizon_s,
             cache=cache,
-            store_size=store_size,
+            store_size=store_size if store_size is not None else model.store_size,
+        )
+
+    @classmethod
+    def from_runtime(
+        cls, runtime, *, cache: bool = True, store_size: int | None = None
+    ) -> StreamingForecaster:
+        """A forecaster for a runtime that carries its model's description (an export's
+        ``OnnxRuntime``: head, input spec, frames, stride, target mean, level, horizon)."""
+        return cls(
+            runtime,
+            head=runtime.head,
+            input_spec=runtime.input_spec,
+            num_frames=runtime.num_frames,
+            target_mean=float(runtime.target_mean),
+            frame_stride=runtime.frame_stride,
+            level=runtime.level if runtime.head.has_variance else None,
+            horizon_s=runtime.horizon_s,
+            cache=cache,
+            store_size=store_size if store_size is not None else runtime.store_size,
         )
 
     @property

@@ -108,10 +108,9 @@ def run_stream(
     if note:
         log(f"note: {source.name}: {note}")
     summary = StreamSummary()
-    csv_out = ForecastCSV(csv_path) if csv_path is not None else None
-    video = window = None
+    csv_out = video = window = None
     latest: FrameForecast | None = None
-    resampler = Resampler(model_fps)
+    resampler = Resampler(model_fps, source_fps=None if source.live else source.fps)
     total = source.frame_count if not source.live else None
     if max_frames is not None and total is not None:
         total = min(total, max_frames)
@@ -123,6 +122,8 @@ def run_stream(
             video = OverlayVideo(overlay_path, fps=source.fps or model_fps, size=source.size)
         if show:
             window = Window(f"ttczoo stream: {source.name}")
+        # Last: a bad overlay path or a missing display leaves no empty CSV behind.
+        csv_out = ForecastCSV(csv_path) if csv_path is not None else None
         for frame in source:
             summary.frames += 1
             repeats = min(resampler.ticks(frame.time_s), forecaster.span)

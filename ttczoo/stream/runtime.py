@@ -37,16 +37,11 @@ class TorchRuntime:
     Args:
         net: The net (put in eval mode here: BatchNorm uses its running statistics).
         device: Where to run it.
-        threads: Intra-op threads for torch (None: torch's default).
     """
 
     name = "torch"
 
-    def __init__(
-        self, net: TTCNet, *, device: str | torch.device = "cpu", threads: int | None = None
-    ) -> None:
-        if threads is not None:
-            torch.set_num_threads(threads)
+    def __init__(self, net: TTCNet, *, device: str | torch.device = "cpu") -> None:
         self.device = torch.device(device)
         self.net = net.eval().to(self.device)
         self.frame_wise = bool(getattr(net.backbone, "frame_wise", False))

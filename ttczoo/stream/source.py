@@ -1,20 +1,22 @@
 """Frames and their timestamps from a video file, an image folder, a camera or a stream URL.
 
     SOURCE                       opened as                     timestamps
-    walk.mp4 (any OpenCV video)  a file: progress bar, length  the container's (POS_MSEC)
+    walk.mp4 (any OpenCV video)  a file: progress bar, length  the container's (POS_MSEC), or
+                                                               frame / source_fps when given
     seq/ (a folder of images)    a file-like sequence          frame / source_fps (default 10)
-    0, 1, ... (camera index)     live                          the clock at each grab
-    rtsp://... http://...        live (unless it has a length) the stream's, else the clock
+    0, 1, ... (camera index)     live                          the clock at each frame
+    rtsp://... http://...        live (unless it has a length) the clock at each frame
 
 :class:`Resampler` turns those timestamps into the model's rate: each tick ``j / fps`` takes the
-first frame at or after it, so a 30 fps video keeps every third frame and a source slower than
-the model repeats frames rather than squeezing time.
+frame on show at that instant, as ingestion picks frames, so a 30 fps video keeps every third
+frame and a source slower than the model repeats frames rather than squeezing time.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,8 +36,9 @@ __all__ = [
 ]
 
 DEFAULT_IMAGE_FPS = 10.0
-# Timestamps closer than this to a tick count as on it (container rounding of 1/30 s steps).
-_TICK_SLACK_S = 1e-3
+# A frame whose interval ends this close after a tick leaves the tick to the next frame (float
+# error on 1/30 s steps; ingestion's floor(j * ratio + 1e-6) allows the same).
+_TICK_SLACK_S = 1e-6
 
 
 class SourceError(ValueError):
@@ -203,7 +206,7 @@ def _open_capture(
     if live is None:  # a URL: a file served over http declares its length, a live feed doesn't
         live = declared <= 0
     rate = source_fps or fps
-    clock = _Clock(live=live, rate=rate)
+    clock = _Clock(live=live, rate=rate, rate_given=bool(source_fps))
 
     def frames() -> Iterator[SourceFrame]:
         ok, frame, i = True, first, 0
@@ -242,21 +245,25 @@ def _open_capture(
 
 
 class _Clock:
-    """Timestamps of a capture's frames: the container's while they advance, else by rate or
-    the wall clock (cameras)."""
+    """Timestamps of a capture's frames: the container's (``index / source_fps`` when the user
+    gave the rate, as ingestion counts), the wall clock for live sources."""
 
-    def __init__(self, *, live: bool, rate: float) -> None:
+    def __init__(self, *, live: bool, rate: float, rate_given: bool) -> None:
         self.live, self.rate = live, rate
         self.last = -math.inf
-        self.trust_container = not live
+        self.use_container = not live and not rate_given
 
     def time_s(self, capture: cv2.VideoCapture, index: int, started: float) -> float:
-        if self.trust_container:
+        if self.use_container:
             t = float(capture.get(cv2.CAP_PROP_POS_MSEC) or 0.0) / 1e3
             if math.isfinite(t) and (t > self.last or index == 0):
                 self.last = t
                 return t
-            self.trust_container = False  # stuck or missing timestamps: fall back for good
+            # A stuck or missing timestamp: step this frame on by the rate, and keep reading
+            # the container's for the next ones.
+            step = 1.0 / self.rate if self.rate > 0 else 1e-3
+            self.last += step
+            return self.last
         if self.live or self.rate <= 0:
             t = time.monotonic() - started
         else:
@@ -267,26 +274,44 @@ class _Clock:
 
 
 class Resampler:
-    """Which source frames the model sees, by timestamp: tick ``j`` at ``j / fps`` takes the
-    first frame at or after it.
+    """Which source frames the model sees, by timestamp, as ingestion picks them: frame ``i``
+    stands for the model's ticks ``j / fps`` in ``[t_i, t_i + dt)``, ``dt`` the source's frame
+    interval (its rate when known, else the median of the last gaps between frames).
 
-    ``ticks(time_s)`` says how many model frames a source frame stands for: 0 (dropped), 1, or
-    more when the source is slower than the model (the frame is repeated so time keeps its pace).
+    For a constant-rate source this is ingestion's ``i(j) = floor(j * source_fps / fps)``
+    without waiting for the next frame. ``ticks(time_s)`` says how many model frames a source
+    frame stands for: 0 (dropped), 1, or more when the source is slower than the model (the
+    frame is repeated so that time keeps its pace); ticks a late frame skipped past are given
+    to the next frame.
     """
 
-    def __init__(self, fps: float) -> None:
+    def __init__(self, fps: float, source_fps: float | None = None) -> None:
         if fps <= 0:
             raise ValueError(f"fps must be positive, got {fps}")
         self.fps = fps
+        self.source_fps = source_fps if source_fps and source_fps > 0 else None
         self._next: int | None = None  # the next tick, counted from the first frame's time
         self._origin = 0.0
+        self._last: float | None = None
+        self._gaps: deque[float] = deque(maxlen=15)
+
+    def _interval(self, time_s: float) -> float:
+        if self.source_fps is not None:
+            return 1.0 / self.source_fps
+        if self._last is not None and time_s > self._last:
+            self._gaps.append(time_s - self._last)
+        if not self._gaps:
+            return 1.0 / self.fps  # the first frame of a source of unknown rate: one tick
+        # The median of the recent gaps: a dropped frame's long gap does not stretch the next.
+        return float(np.median(self._gaps))
 
     def ticks(self, time_s: float) -> int:
         if self._next is None:
             self._origin, self._next = time_s, 0
-        elapsed = time_s - self._origin
+        end = time_s - self._origin + self._interval(time_s)
+        self._last = time_s
         count = 0
-        while self._next / self.fps <= elapsed + _TICK_SLACK_S:
+        while self._next / self.fps < end - _TICK_SLACK_S:
             self._next += 1
             count += 1
         return count
