@@ -243,3 +243,23 @@ def test_the_onnx_runtime_streams_the_torch_forecasts(tmp_path):
                 assert abs(float(a[key]) - float(b[key])) <= 1e-3, (other, key)  # CSV rounding
     with pytest.raises(SystemExit, match="give --model or --onnx_dir"):
         main(["stream", str(video), "--model", ZOO, "--onnx_dir", str(tmp_path / "export")])
+
+
+def test_a_live_overlay_is_written_at_the_rate_frames_arrived(tmp_path):
+    def gen():
+        for i in range(40):  # the camera declares 30 fps but delivers 7.5
+            yield SourceFrame(i, i / 7.5, np.full((32, 48, 3), i, dtype=np.uint8))
+
+    source = FrameSource("cam", fps=30.0, frame_count=None, live=True, size=(48, 32), frames=gen())
+    loaded = load_model(ZOO)
+    run_stream(
+        source,
+        StreamingForecaster.from_model(loaded),
+        model_fps=10.0,
+        style=OverlayStyle("m"),
+        overlay_path=tmp_path / "live.avi",
+        progress=False,
+        log=lambda _: None,
+    )
+    count, fps = video_frames(tmp_path / "live.avi")
+    assert count == 40 and fps == pytest.approx(7.5, abs=0.01)

@@ -1,6 +1,7 @@
 """The stream loop: source frames in, a forecast per model tick, the CSV and overlay written.
 
-Every source frame goes to the overlay (same count and rate as the source); the frames the
+Every source frame goes to the overlay (same count and rate as the source: a live source's rate
+measured from its first frames' timestamps); the frames the
 :class:`~ttczoo.stream.source.Resampler` keeps go to the forecaster. A frame that stands for
 several ticks (a source slower than the model) is pushed as many times, up to a window's span;
 the CSV gets one row per kept frame, the forecast after its last push.
@@ -21,7 +22,7 @@ from tqdm.auto import tqdm
 from ttczoo.stream.overlay import OverlayStyle, draw_overlay
 from ttczoo.stream.predictor import FrameForecast, StreamingForecaster
 from ttczoo.stream.source import FrameSource, Resampler, SourceBroken
-from ttczoo.stream.writers import ForecastCSV, OverlayVideo, Window
+from ttczoo.stream.writers import ForecastCSV, LiveOverlayVideo, OverlayVideo, Window
 
 __all__ = ["StreamSummary", "rate_note", "run_stream"]
 
@@ -119,7 +120,12 @@ def run_stream(
     fps_ema: float | None = None
     try:
         if overlay_path is not None:
-            video = OverlayVideo(overlay_path, fps=source.fps or model_fps, size=source.size)
+            if source.live:
+                video = LiveOverlayVideo(
+                    overlay_path, size=source.size, fallback_fps=source.fps or model_fps
+                )
+            else:
+                video = OverlayVideo(overlay_path, fps=source.fps or model_fps, size=source.size)
         if show:
             window = Window(f"ttczoo stream: {source.name}")
         # Last: a bad overlay path or a missing display leaves no empty CSV behind.
@@ -148,7 +154,9 @@ def run_stream(
                     fps=fps_ema,
                     held=(forecaster.held, forecaster.span),
                 )
-                if video is not None:
+                if isinstance(video, LiveOverlayVideo):
+                    video.write(drawn, frame.time_s)
+                elif video is not None:
                     video.write(drawn)
                 if window is not None and not window.show(drawn):
                     summary.stopped = "user"

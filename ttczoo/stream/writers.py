@@ -11,7 +11,15 @@ import numpy as np
 
 from ttczoo.stream.predictor import FrameForecast
 
-__all__ = ["CSV_COLUMNS", "ForecastCSV", "OverlayVideo", "Window", "WindowUnavailable"]
+__all__ = [
+    "CSV_COLUMNS",
+    "ForecastCSV",
+    "LiveOverlayVideo",
+    "OverlayVideo",
+    "Window",
+    "WindowUnavailable",
+    "video_codec",
+]
 
 CSV_COLUMNS = ("frame", "time_s", "ttc_s", "ttc_lo", "ttc_hi", "p_event", "latency_ms")
 # Codecs OpenCV's own builds can always write, by container.
@@ -55,17 +63,23 @@ class ForecastCSV:
             self._file.close()
 
 
+def video_codec(path: Path) -> str:
+    """The codec OpenCV writes ``path``'s container with; a clear error for other suffixes."""
+    fourcc = _FOURCC.get(path.suffix.lower())
+    if fourcc is None:
+        raise ValueError(
+            f"{path}: cannot write a {path.suffix or 'suffix-less'} video; "
+            f"use one of {', '.join(sorted(_FOURCC))}"
+        )
+    return fourcc
+
+
 class OverlayVideo:
     """The overlay frames as a video of the source's size and rate (playable once closed)."""
 
     def __init__(self, path: Path | str, *, fps: float, size: tuple[int, int]) -> None:
         self.path = Path(path)
-        fourcc = _FOURCC.get(self.path.suffix.lower())
-        if fourcc is None:
-            raise ValueError(
-                f"{self.path}: cannot write a {self.path.suffix or 'suffix-less'} video; "
-                f"use one of {', '.join(sorted(_FOURCC))}"
-            )
+        fourcc = video_codec(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*fourcc), fps, size)
         if not self._writer.isOpened():
@@ -81,6 +95,51 @@ class OverlayVideo:
 
     def close(self) -> None:
         self._writer.release()
+
+
+class LiveOverlayVideo:
+    """An overlay video of a live source, written at the rate its frames arrived: the first
+    frames are held until their timestamps tell the rate (a camera's declared fps is often not
+    what it delivers, and frames come at the rate they are handled)."""
+
+    def __init__(
+        self, path: Path | str, *, size: tuple[int, int], fallback_fps: float, measure: int = 15
+    ) -> None:
+        self.path, self.size, self.fallback_fps = Path(path), size, fallback_fps
+        video_codec(self.path)  # a bad suffix fails now, not after the first frames
+        self.measure = measure
+        self._held: list[tuple[float, np.ndarray]] = []
+        self._video: OverlayVideo | None = None
+        self.frames = 0
+
+    @property
+    def fps(self) -> float | None:
+        """The rate the video is written at (None until it is known)."""
+        return None if self._video is None else self._fps
+
+    def _open(self) -> None:
+        times = [t for t, _ in self._held]
+        span = times[-1] - times[0] if len(times) > 1 else 0.0
+        self._fps = (len(times) - 1) / span if span > 0 else self.fallback_fps
+        self._video = OverlayVideo(self.path, fps=self._fps, size=self.size)
+        for _, frame in self._held:
+            self._video.write(frame)
+        self._held = []
+
+    def write(self, frame_bgr: np.ndarray, time_s: float) -> None:
+        self.frames += 1
+        if self._video is not None:
+            self._video.write(frame_bgr)
+            return
+        self._held.append((time_s, frame_bgr))
+        if len(self._held) >= self.measure:
+            self._open()
+
+    def close(self) -> None:
+        if self._video is None and self._held:
+            self._open()
+        if self._video is not None:
+            self._video.close()
 
 
 class WindowUnavailable(RuntimeError):
