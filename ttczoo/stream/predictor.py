@@ -87,7 +87,8 @@ class StreamingForecaster:
         num_frames: ``N``, frames per window.
         target_mean: The mean the net's targets were centred on, seconds.
         frame_stride: Frames between a window's frames (at the model's rate).
-        level: Nominal level of the intervals (the calibrated one).
+        level: Nominal level of the intervals (the calibrated one); ignored for heads without
+            a variance.
         horizon_s: Forecasts are clamped to ``[0, horizon_s]``.
         cache: Cache per-frame features (frame-wise backbones); False recomputes the window.
         store_size: Square size frames are first resized to (see :func:`prepare_frame`).
@@ -113,6 +114,8 @@ class StreamingForecaster:
             )
         self.runtime, self.head, self.input_spec = runtime, head.eval(), input_spec
         self.num_frames, self.frame_stride = num_frames, frame_stride
+        # A head without a variance has no interval, whatever level its model was given.
+        level = level if head.has_variance else None
         self.target_mean, self.level, self.horizon_s = float(target_mean), level, horizon_s
         self.cache = bool(cache and runtime.frame_wise)
         self.store_size = store_size
@@ -138,7 +141,7 @@ class StreamingForecaster:
             num_frames=net.num_frames,
             target_mean=float(net.target_mean),
             frame_stride=model.frame_stride,
-            level=model.level if net.head.has_variance else None,
+            level=model.level,
             horizon_s=model.horizon_s,
             cache=cache,
             store_size=store_size if store_size is not None else model.store_size,
@@ -157,7 +160,7 @@ class StreamingForecaster:
             num_frames=runtime.num_frames,
             target_mean=float(runtime.target_mean),
             frame_stride=runtime.frame_stride,
-            level=runtime.level if runtime.head.has_variance else None,
+            level=runtime.level,
             horizon_s=runtime.horizon_s,
             cache=cache,
             store_size=store_size if store_size is not None else runtime.store_size,
