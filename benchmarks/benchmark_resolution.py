@@ -15,11 +15,11 @@ import argparse
 import time
 
 import numpy as np
-from zoo_reproduce import bootstrap
 
 from ttczoo.baselines import METHODS, forecasts
 from ttczoo.cli.baseline import benchmark_entries, entry_forecasts
 from ttczoo.data.datamodule import ClipDataModule
+from ttczoo.report.bootstrap import bootstrap_errors, format_bootstrap
 from ttczoo.world import Benchmark
 
 
@@ -47,7 +47,8 @@ def main() -> None:
         errors[name] = np.abs(entry_forecasts(name, data, "test").numpy() - windows.ttc_s)
     keys = list(zip(windows.recording.tolist(), windows.end_frame.tolist()))
     print(f"{data.source.describe()} ({time.perf_counter() - start:.0f} s to score)")
-    bootstrap({n: dict(zip(keys, e.tolist())) for n, e in errors.items()}, args.draws)
+    errors = {n: dict(zip(keys, errors[n].tolist())) for n in sorted(errors)}
+    print("\n" + format_bootstrap(bootstrap_errors(errors, args.draws)))
 
 
 if __name__ == "__main__":

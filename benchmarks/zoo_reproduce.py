@@ -22,10 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 import ttczoo.zoo
 from ttczoo.cli.train import run_training
+from ttczoo.report.bootstrap import bootstrap_errors, format_bootstrap
 from ttczoo.world.benchmark import BENCHMARKS
 
 
@@ -94,8 +93,8 @@ def main() -> None:
         # Entries are compared window by window on their own benchmark only.
         for bench in sorted({m.metrics["benchmark"] for m, _, _ in rows}):
             group = {m.name: errors[m.name] for m, _, _ in rows if m.metrics["benchmark"] == bench}
-            print(f"\n{bench}:", end="")
-            bootstrap(group, args.bootstrap)
+            result = bootstrap_errors(dict(sorted(group.items())), args.bootstrap)
+            print(f"\n{bench}:\n{format_bootstrap(result)}")
         if worst > 1e-3:
             raise SystemExit(1)
 
@@ -111,34 +110,6 @@ def _window_errors(m, args) -> dict[tuple[str, int], float]:
         for r in rows
         if r["ttc_s"] != ""
     }
-
-
-def bootstrap(errors: dict[str, dict], draws: int) -> None:
-    """Standard errors of each MAE and of each pair's difference, resampling recordings
-    (``errors``: method -> {(recording, end frame): absolute error})."""
-    names = sorted(errors)
-    keys = sorted(set.intersection(*(set(e) for e in errors.values())))
-    recs = sorted({k[0] for k in keys})
-    index = {r: i for i, r in enumerate(recs)}
-    rec_of = np.array([index[k[0]] for k in keys])
-    err = {n: np.array([errors[n][k] for k in keys]) for n in names}
-    # Per recording: sum of errors and count, so a resample of recordings is a weighted sum.
-    sums = {n: np.bincount(rec_of, err[n], len(recs)) for n in names}
-    counts = np.bincount(rec_of, minlength=len(recs))
-    rng = np.random.default_rng(0)
-    weights = rng.multinomial(len(recs), np.full(len(recs), 1 / len(recs)), size=draws)
-    mae = {n: (weights @ sums[n]) / (weights @ counts) for n in names}
-    print(f"\nbootstrap over the {len(recs)} test recordings ({draws} draws, {len(keys)} windows):")
-    for n in names:
-        print(f"  {n:<34} MAE {err[n].mean():.4f} s, standard error {mae[n].std():.4f} s")
-    for i, a in enumerate(names):
-        for b in names[i + 1 :]:
-            diff = mae[a] - mae[b]
-            lo, hi = np.percentile(diff, [2.5, 97.5])
-            print(
-                f"  {a} - {b}: {err[a].mean() - err[b].mean():+.4f} s, standard error "
-                f"{diff.std():.4f} s, 95% interval [{lo:+.4f}, {hi:+.4f}]"
-            )
 
 
 if __name__ == "__main__":

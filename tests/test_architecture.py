@@ -18,7 +18,8 @@ ALLOWED = {
     "metrics": set(),
     "event_metrics": set(),
     "plots": {"task"},
-    "callbacks": {"plots", "metrics", "task"},
+    "results": set(),
+    "callbacks": {"plots", "metrics", "results", "task"},
     "models": {"registry", "task"},
     "data": {"task", "cache"},
     "world": {"data", "task", "cache"},
@@ -46,6 +47,9 @@ ALLOWED = {
         "task",
         "cache",
     },  # fmt: skip
+    # Experiments: the sweep launches `fit` in subprocesses; the report reads run folders.
+    "sweep": {"cli", "results", "task"},
+    "report": {"metrics", "plots", "results", "task"},
     "__main__": {"cli"},
     "__init__": set(),  # its public names are imported lazily, by module name
 }

@@ -45,6 +45,26 @@ def test_every_method_is_a_row_beside_the_constant_baseline(world_home, capsys):
     assert len({r[1] for r in rows.values()}) == 1  # the same windows for every method
 
 
+def test_out_writes_a_run_folder_per_method_with_the_printed_figures(world_home, tmp_path, capsys):
+    import csv
+    import json
+
+    main(["baseline", *_world_args(), "--model.num_frames", "3", "--out", str(tmp_path / "b")])
+    out = capsys.readouterr().out
+    printed = {line.split()[0]: float(line.split()[2]) for line in out.splitlines()[3:7]}
+    for method, mae in printed.items():
+        metrics = json.loads((tmp_path / "b" / method / "test_metrics.json").read_text())
+        assert metrics["method"] == method and metrics["num_frames"] == 3
+        assert metrics["architecture"] is None and metrics["seed"] is None
+        assert metrics["model"]["mae"] == pytest.approx(mae, abs=5e-4)  # printed to 3 decimals
+        assert metrics["constant"]["mae"] == pytest.approx(printed["constant"], abs=5e-4)
+        with open(tmp_path / "b" / method / "test_predictions.csv", newline="") as f:
+            rows = list(csv.DictReader(f))
+        assert len(rows) == metrics["model"]["count"]
+        errors = [abs(float(r["ttc_s_pred"]) - float(r["ttc_s"])) for r in rows]
+        assert sum(errors) / len(errors) == pytest.approx(metrics["model"]["mae"], abs=1e-4)
+
+
 def test_a_chosen_method_and_its_errors(world_home, tmp_path, capsys):
     main(["baseline", *_world_args(), "--methods", "cv-box"])
     assert [line.split()[0] for line in capsys.readouterr().out.splitlines()[3:]] == ["cv-box"]

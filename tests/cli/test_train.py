@@ -106,6 +106,31 @@ def test_fit_links_the_model_into_the_data_checkpoints_and_tests_after_fit(train
     assert "4-5" in out and "5-6" not in out
 
 
+def test_test_after_fit_writes_the_results_report_reads(trained):
+    """test_metrics.json holds the printed figures; test_predictions.csv the windows behind them."""
+    import json
+
+    run = trained["run"]
+    metrics = json.loads((run / "test_metrics.json").read_text())
+    assert metrics["format"] == "ttczoo.test_metrics/1"
+    assert metrics["method"] == "resnet8+concat+regression, 3 frames"
+    assert metrics["num_frames"] == 3 and metrics["horizon_s"] == 5.0
+    assert metrics["bucket_edges"] == [0.0, 1.0, 2.0, 3.0, 4.0, 5.0]
+    assert metrics["architecture"]["backbone"] == "resnet8"
+    assert metrics["checkpoint"].endswith(".ckpt") and "best-" in metrics["checkpoint"]
+    assert "recordings" in metrics["data"]
+    with open(run / "test_predictions.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == metrics["model"]["count"] > 0
+    errors = [abs(float(r["ttc_s_pred"]) - float(r["ttc_s"])) for r in rows]
+    # Rounded to 4 decimals in the file: the mean agrees to that.
+    assert sum(errors) / len(errors) == pytest.approx(metrics["model"]["mae"], abs=1e-4)
+    assert {r["recording"] for r in rows} <= {f"rec_{i:02d}" for i in range(6)}
+    constant = metrics["constant"]
+    assert constant["count"] == metrics["model"]["count"] and constant["mae"] > 0
+    assert not list(run.glob(".*.tmp"))  # written through a temporary file, renamed
+
+
 def test_the_checkpoint_records_its_target_mean_and_no_init_weights(trained):
     checkpoint = torch.load(trained["best"][0], map_location="cpu", weights_only=True)
     hparams = checkpoint["hyper_parameters"]

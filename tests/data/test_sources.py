@@ -392,7 +392,9 @@ def test_the_test_command_on_an_h5_source(tmp_path, monkeypatch, capsys):
     assert "MAE ± std" in out and "5-6" in out
 
 
-def test_predict_on_unlabelled_videos_through_the_cli(unlabelled_videos, tmp_path, monkeypatch):
+def test_predict_on_unlabelled_videos_through_the_cli(
+    unlabelled_videos, tmp_path, monkeypatch, capsys
+):
     from ttczoo.cli import main
 
     monkeypatch.chdir(tmp_path)
@@ -403,8 +405,11 @@ def test_predict_on_unlabelled_videos_through_the_cli(unlabelled_videos, tmp_pat
     rows = list(csv.DictReader(out.open()))
     assert len(rows) == 20 and {r["recording"] for r in rows} == {"front", "hall"}
     assert all(r["ttc_s"] == "" and 0 <= float(r["ttc_s_pred"]) <= 6 for r in rows)
-    with pytest.raises(ValueError, match="cannot fit: 2 recording"):
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_:
         main(["fit", *args, "--trainer.max_steps", "1"])
+    assert exit_.value.code == 1  # a data error, as one line
+    assert "cannot fit: 2 recording" in capsys.readouterr().err
 
 
 def test_h5_targets_beyond_the_horizon_are_no_targets(tmp_path):

@@ -102,12 +102,18 @@ def test_subset_keeps_the_frame_rule():
     assert (part.num_frames, part.frame_stride) == (2, 3)
 
 
-def test_window_step_takes_every_kth_end_frame():
-    every = build_windows([labels_with(40, [30])], num_frames=3, with_targets_only=False)
-    third = build_windows(
-        [labels_with(40, [30])], num_frames=3, window_step=3, with_targets_only=False
-    )
-    assert third.end_frame.tolist() == every.end_frame[::3].tolist() == list(range(2, 40, 3))
+def test_window_step_takes_the_end_frames_on_a_grid_shared_by_every_num_frames():
+    labels = [labels_with(40, [30])]
+    third = build_windows(labels, num_frames=3, window_step=3, with_targets_only=False)
+    # Multiples of 3 with two frames of history: 3, 6, ..., 39 (not 2, 5, ...).
+    assert third.end_frame.tolist() == list(range(3, 40, 3))
+    one = build_windows(labels, num_frames=1, window_step=3, with_targets_only=False)
+    six = build_windows(labels, num_frames=6, window_step=3, with_targets_only=False)
+    assert one.end_frame.tolist() == list(range(0, 40, 3))
+    # More frames a window: a subset of the same end frames, so runs compare window by window.
+    assert set(six.end_frame.tolist()) < set(third.end_frame.tolist()) < set(one.end_frame.tolist())
+    every = build_windows(labels, num_frames=3, with_targets_only=False)
+    assert every.end_frame.tolist() == list(range(2, 40))
 
 
 @pytest.mark.parametrize("bad", [{"num_frames": 0}, {"frame_stride": 0}, {"window_step": 0}])
@@ -158,7 +164,7 @@ def test_censoring_with_frame_strides_and_window_steps_keeps_the_end_frame_rule(
     index = build_windows(
         [labels], num_frames=3, frame_stride=4, window_step=3, with_targets_only=False
     )
-    assert index.end_frame.tolist() == list(range(8, 40, 3))  # (3 - 1) * 4 of history
+    assert index.end_frame.tolist() == list(range(9, 40, 3))  # multiples of 3 past 8 = (3 - 1) * 4
     assert not index.event.any()  # the only positive is before every end frame
     np.testing.assert_allclose(index.observed_s, np.minimum(39 - index.end_frame, 60) / 10)
     assert index.censored.all()  # 40 frames: no window sees 60 labels

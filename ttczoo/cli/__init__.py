@@ -22,6 +22,8 @@ TOOL_COMMANDS = {
     "zoo": "ttczoo.cli.zoo",
     "stream": "ttczoo.cli.stream",
     "export": "ttczoo.cli.export",
+    "sweep": "ttczoo.cli.sweep",
+    "report": "ttczoo.cli.report",
 }
 #: Model arguments the data follows: the model owns its input (``fit`` links them).
 MODEL_TO_DATA = ("num_frames", "horizon_s")
@@ -44,19 +46,35 @@ tools:
   convert    turn published weights (the paper's VGG, DroNet) into ttczoo weights files
   zoo        published checkpoints by name: list, show, config, get, verify, add, import, table
   stream     forecast on a video, image folder, camera or stream URL in real time (CSV, overlay)
-  export     write a model as ONNX graphs (per-frame encoder, fuser + head, whole net)"""
+  export     write a model as ONNX graphs (per-frame encoder, fuser + head, whole net)
+experiments:
+  sweep      one fit + test per point of a grid of config keys (and seed), resumable
+  report     the paper's Tables I-III (Markdown, CSV, PNG) from run and sweep folders"""
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run ``python -m ttczoo`` with ``argv`` (default ``sys.argv[1:]``)."""
+    """Run ``python -m ttczoo`` with ``argv`` (default ``sys.argv[1:]``).
+
+    Errors on user input end as one ``error:`` line and exit status 2 (usage) or 1 (data);
+    ``--debug`` or ``TTCZOO_DEBUG=1`` shows the traceback (:mod:`ttczoo.cli.errors`).
+    """
+    from ttczoo.cli.errors import pop_debug, run_command
+
     from_command_line = argv is None
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv, debug = pop_debug(list(sys.argv[1:] if argv is None else argv))
     if not argv or argv[0] in ("-h", "--help"):
         print(USAGE)
         return
     if argv[0] in TOOL_COMMANDS:
-        importlib.import_module(TOOL_COMMANDS[argv[0]]).main(argv[1:])
+        run_command(importlib.import_module(TOOL_COMMANDS[argv[0]]).main, argv[1:], debug=debug)
         return
     from ttczoo.cli.train import run_training  # Lightning: only for the training commands
 
-    run_training(None if from_command_line else argv)
+    def training(args: list[str]) -> None:
+        if from_command_line:
+            sys.argv[1:] = args  # LightningCLI reads the command line itself
+            run_training(None)
+        else:
+            run_training(args)
+
+    run_command(training, argv, debug=debug)

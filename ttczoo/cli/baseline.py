@@ -12,6 +12,10 @@ by overlap, each box's LIDAR distance), ``cv-box`` (boxes tracked, distance from
 ``--models`` adds zoo entries as rows, scored on the same windows (``benchmark``: every entry
 whose manifest reports on the data's benchmark).
 
+``--out DIR`` also writes each method's results as a run folder, ``DIR/<method>/``
+(``test_metrics.json`` and ``test_predictions.csv``, as ``test`` writes them), for
+``python -m ttczoo report``.
+
 ``--detection true`` adds a second table over *every* window of the split: each method as a
 detector of "a near collision within the horizon" (AUROC and average precision over event vs
 event-free windows, censored ones left out; recall and false alarms per minute of event-free
@@ -165,6 +169,50 @@ def score_entry(name: str, data, split: str, edges) -> dict[str, float]:
     return metric.compute()
 
 
+def write_method_runs(out, data, results: dict, split: str, options, edges) -> list:
+    """Each scored method (a baseline or a zoo entry) as a run folder ``out/<method>/`` holding
+    ``test_metrics.json`` and ``test_predictions.csv``; returns the JSON paths."""
+    from pathlib import Path
+
+    from ttczoo.baselines import METHODS, evaluate, forecasts
+    from ttczoo.results import METRICS_FORMAT, PREDICTIONS_FILE, write_run_results
+
+    windows = data.windows(split)
+    names = data.recording_names()
+    constant = (
+        results.get("constant") or evaluate(data, ["constant"], split, options, edges)["constant"]
+    )
+    paths = []
+    for method, scored in results.items():
+        if method == "constant" or method in METHODS:
+            predicted, target = forecasts(data, method, split, options)
+        else:  # a zoo entry
+            predicted, target = entry_forecasts(method, data, split).numpy(), windows.ttc_s
+        record = {
+            "format": METRICS_FORMAT,
+            "method": method,
+            "architecture": None,
+            "num_frames": data.num_frames,
+            "seed": None,
+            "data": data.source.describe(),
+            "split": split,
+            "horizon_s": float(data.horizon_s),
+            "bucket_edges": [float(e) for e in edges],
+            "model": scored,
+            "constant": constant,
+            "checkpoint": None,
+            "predictions": PREDICTIONS_FILE,
+        }
+        rows = zip(
+            (names[r] for r in windows.recording.tolist()),
+            windows.end_frame.tolist(),
+            predicted.tolist(),
+            target.tolist(),
+        )
+        paths.append(write_run_results(Path(out) / method, record, rows))
+    return paths
+
+
 def main(argv: list[str] | None = None) -> None:
     from ttczoo.baselines import METHODS, BaselineOptions, evaluate, evaluate_detection
     from ttczoo.cli.data import datamodule_from_args
@@ -182,6 +230,9 @@ def main(argv: list[str] | None = None) -> None:
         type=lambda v: v.lower() in ("1", "true", "yes"),
         default=False,
         help="true: also score detection of a near collision within the horizon, every window",
+    )
+    own.add_argument(
+        "--out", default=None, help="write DIR/<method>/test_metrics.json (+ predictions) per row"
     )
     own.add_argument("--person_height_m", type=float, default=BaselineOptions.person_height_m)
     own.add_argument("--distance_noise_m", type=float, default=BaselineOptions.distance_noise_m)
@@ -220,6 +271,9 @@ def main(argv: list[str] | None = None) -> None:
         f"({data.num_frames} frames a window, MAE by horizon bucket of the true TTC, s)"
     )
     print(format_methods_table(results, edges))
+    if args.out:
+        for path in write_method_runs(args.out, data, results, args.split, options, edges):
+            print(f"written: {path}")
     if not args.detection:
         return
     trackers = [m for m in methods if m != "constant"]

@@ -13,7 +13,8 @@ synthetic world) is generated.
 
 ``test`` (and ``fit --test_after_fit true``) writes ``bucket_mae.png``, ``ttc_over_time.png`` and
 ``error_hist.png`` into the run folder and logs them to wandb (``--test_plots.enabled false``:
-none).
+none), then ``test_predictions.csv`` and ``test_metrics.json`` (what ``report`` and ``sweep``
+read; ``--test_results.enabled false``: neither).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 import ttczoo.world  # noqa: F401 - its sources (SyntheticWorld, Benchmark) by short class_path
 import ttczoo.zoo  # registers the zoo: weights source (zoo:NAME references)
-from ttczoo.callbacks import PredictionCSVWriter, TestPlots
+from ttczoo.callbacks import PredictionCSVWriter, TestPlots, TestResults
 from ttczoo.cli import DEFAULT_SOURCE, MODEL_TO_DATA
 from ttczoo.data.datamodule import ClipDataModule
 from ttczoo.models import create_model
@@ -69,6 +70,8 @@ class TTCCLI(LightningCLI):
         # test (and fit --test_after_fit) writes its plots into the run folder; opt out with
         # --test_plots.enabled false
         parser.add_lightning_class_args(TestPlots, "test_plots")
+        # ... and its results, the files `report` and `sweep` read (test_metrics.json last)
+        parser.add_lightning_class_args(TestResults, "test_results")
         parser.add_argument(
             "--test_after_fit",
             type=bool,

@@ -151,7 +151,8 @@ def build_windows(
         frame_stride: gap between consecutive window frames, in recorded frames.
         horizon_s: look-ahead horizon in seconds.
         fps: label rate of the recordings.
-        window_step: take every k-th end frame (1 = every frame).
+        window_step: take the end frames that are multiples of k (1 = every frame): one grid
+            for every ``num_frames``, so runs with different windows score shared end frames.
         with_targets_only: drop windows without a near collision in their horizon.
     """
     if num_frames < 1 or frame_stride < 1 or window_step < 1:
@@ -160,11 +161,12 @@ def build_windows(
             f"{num_frames}, {frame_stride}, {window_step}"
         )
     history = (num_frames - 1) * frame_stride
+    first = -(-history // window_step) * window_step  # the first multiple of k with a history
     recs, ends, targets, observed = [], [], [], []
     for r, rec_labels in enumerate(labels):
         ttc = ttc_targets(rec_labels, horizon_s=horizon_s, fps=fps)
         seen = observed_seconds(len(ttc), horizon_s=horizon_s, fps=fps)
-        end = np.arange(history, len(ttc), window_step, dtype=np.int64)
+        end = np.arange(first, len(ttc), window_step, dtype=np.int64)
         if with_targets_only:
             end = end[~np.isnan(ttc[end])]
         recs.append(np.full(len(end), r, dtype=np.int64))

@@ -1,0 +1,104 @@
+"""``python -m ttczoo report`` (ttczoo/cli/report.py): every file, printed tables, errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from tests.report.helpers import write_run, write_sweep
+from ttczoo.cli import main
+
+
+@pytest.fixture
+def inputs(tmp_path):
+    sweep = write_sweep(
+        tmp_path / "frames",
+        frames=(2, 3, 4),
+        seeds=(0, 1),
+        unfinished=("model.num_frames=4/seed1",),
+    )
+    for method, error_s in (("constant", None), ("cv-box", 0.8)):
+        write_run(tmp_path / "baselines" / method, method=method, seed=None, error_s=error_s or 0.0)
+    return [f"ResNet-8={sweep}", str(tmp_path / "baselines")]
+
+
+def _picture(path) -> np.ndarray:
+    with Image.open(path) as image:
+        assert image.format == "PNG"
+        return np.asarray(image.convert("RGB"))
+
+
+def test_writes_every_file_and_prints_the_tables(inputs, tmp_path, capsys):
+    out = tmp_path / "report"
+    main(["report", *inputs, "--out", str(out), "--bootstrap", "100"])
+    printed = capsys.readouterr().out
+    files = {
+        "table_i.md", "table_i.csv", "table_i.png", "table_ii.md", "table_ii.csv",
+        "table_iii.md", "table_iii.csv", "table_iii.png", "bootstrap.md", "bootstrap.csv",
+        "runs.json",
+    }  # fmt: skip
+    assert {p.name for p in out.iterdir()} == files
+    for name in ("table_i", "table_ii", "table_iii"):
+        assert (out / f"{name}.md").read_text() in printed
+    assert "note: " in printed and "1 of 6 runs unfinished" in printed
+    assert printed.rstrip().splitlines()[-1].startswith(f"wrote 11 files into {out}: table_i.md")
+    assert "| ResNet-8 (4 frames) | 4 |" in (out / "table_ii.md").read_text()
+    assert len(json.loads((out / "runs.json").read_text())["runs"]) == 5 + 2
+    for png in ("table_i.png", "table_iii.png"):
+        pixels = _picture(out / png)
+        assert pixels.shape[0] > 300 and pixels.shape[1] > 600
+        assert len(np.unique(pixels.reshape(-1, 3), axis=0)) > 50  # lines, bars, text
+
+
+def test_a_summary_rerenders_without_a_bootstrap_and_stale_files_go(inputs, tmp_path, capsys):
+    out = tmp_path / "report"
+    main(["report", *inputs, "--out", str(out), "--bootstrap", "20"])
+    first = (out / "table_ii.md").read_text()
+    capsys.readouterr()
+    main(["report", str(out / "runs.json"), "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert (out / "table_ii.md").read_text() == first
+    assert not (out / "bootstrap.md").exists() and not (out / "bootstrap.csv").exists()
+    assert printed.count("note: ") == 1 and "no predictions (a runs.json holds none)" in printed
+    new = write_run(tmp_path / "new", method="new", num_frames=3, error_s=0.2)
+    main(["report", str(out / "runs.json"), str(new), "--out", str(out), "--bootstrap", "20"])
+    printed = capsys.readouterr().out
+    assert "note: cv-box: no predictions, no bootstrap" in printed
+    assert "note: ResNet-8 (2 frames): no predictions, no bootstrap" in printed
+    assert not (out / "bootstrap.md").exists()  # one row with predictions: no pair
+
+
+def test_mixed_data_is_an_error_unless_allowed(tmp_path, capsys):
+    write_run(tmp_path / "a", method="a")
+    write_run(tmp_path / "b", method="b", data="another world")
+    with pytest.raises(SystemExit, match=r"^error: runs .*a and .*b differ in data"):
+        main(["report", str(tmp_path), "--out", str(tmp_path / "r")])
+    main(["report", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path / "r"),
+          "--allow_mixed_data", "true"])  # fmt: skip
+    printed = capsys.readouterr().out
+    assert "a and b: different data, no bootstrap" in printed
+    assert (
+        "test split of synthetic world v3" in printed and "test split of another world" in printed
+    )
+
+
+def test_usage_errors_exit_2(tmp_path, capsys):
+    for argv in (["report", str(tmp_path / "missing")], ["report", "x", "--bootstrap", "-1"]):
+        with pytest.raises(SystemExit) as e:
+            main(argv)
+        assert e.value.code == 2
+    assert "missing: no such file or folder" in capsys.readouterr().err
+
+
+def test_reading_runs_needs_neither_torch_nor_lightning():
+    code = (
+        "import sys, ttczoo.cli.report, ttczoo.report;"
+        "print(sorted(m for m in ('torch', 'lightning') if m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "[]"

@@ -1,0 +1,152 @@
+"""``python -m ttczoo sweep``: one ``fit`` + ``test`` per point of a grid of config keys (and seed).
+
+    python -m ttczoo sweep --config configs/quickstart.yaml --grid model.num_frames=1,2,3,4,5,6
+    python -m ttczoo sweep --config configs/quickstart.yaml --grid model.num_frames=2,6 \\
+        --grid model.fuser=concat,lstm --seeds 0,1,2 --trainer.max_epochs 3
+    python -m ttczoo sweep --config configs/quickstart.yaml --grid model.num_frames=1,2,3 \\
+        --print_commands > commands.txt      # one line per unfinished run, for a scheduler
+
+Each run is ``python -m ttczoo fit --config C... --config RUN/sweep_run.yaml OVERRIDES`` in its
+own subprocess (the YAML sets the point, the seed, test_after_fit and a CSVLogger into RUN), with
+RUN = ``OUT/key=value[,key=value]/seed<k>``: config.yaml, checkpoints/, log.txt (its output),
+test_metrics.json. ``OUT/sweep.json`` lists the runs. Grid values are YAML scalars; several
+``--grid`` keys make a product (the first key slowest; seed by seed). ``data.num_frames`` and
+``data.horizon_s`` sweep ``model.*`` (the data follows the model). Arguments after the options
+(dotted overrides, e.g. ``--trainer.max_epochs 3``) go to every run.
+
+The sweep resumes: a run with ``test_metrics.json`` is finished and kept, any other run folder
+is emptied and the run redone (``--print_commands`` too: run its lines from this directory,
+e.g. as a SLURM array, and a later plain sweep skips what they finished). A sweep folder that
+holds another sweep (other configs, grid, seeds or overrides) is refused. The exit status is 1
+when a run failed, 130 when interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from pathlib import Path
+
+from ttczoo.sweep import (
+    Sweep,
+    SweepError,
+    linked_key,
+    parse_grid,
+    parse_seeds,
+    pending_commands,
+    run_sweep,
+)
+
+__all__ = ["main"]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m ttczoo sweep",
+        description=__doc__.split("\n\n", 1)[1],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        usage="%(prog)s --config C [--config C2] --grid KEY=V1,V2,... [--seeds 0,1,2] "
+        "[--out DIR] [--print_commands] [OVERRIDES...]",
+        allow_abbrev=False,  # an override such as --o... must not be taken for --out
+    )
+    p.add_argument(
+        "--config",
+        action="append",
+        required=True,
+        metavar="C",
+        help="a config of fit (or zoo:NAME); several: later ones win, as for fit",
+    )
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a dotted config key and its values (YAML scalars); several: their product",
+    )
+    p.add_argument("--seeds", default=None, help="one run per point and seed, e.g. 0,1,2")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="the sweep folder (default runs/sweeps/<stem of the last --config>)",
+    )
+    p.add_argument(
+        "--print_commands",
+        action="store_true",
+        help="print each unfinished run's command (one a line) instead of running it",
+    )
+    p.add_argument(
+        "--wandb",
+        choices=("true", "false"),
+        default="false",
+        help="also log each run to offline wandb in its folder, grouped by sweep (default false)",
+    )
+    p.add_argument(
+        "--verbose", action="store_true", help="stream each run's output too (always in log.txt)"
+    )
+    return p
+
+
+def _stem(config: str) -> str:
+    return config.removeprefix("zoo:") if config.startswith("zoo:") else Path(config).stem
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run ``python -m ttczoo sweep`` with ``argv`` (the arguments after ``sweep``)."""
+    parser = _parser()
+    args, overrides = parser.parse_known_args(argv)
+    if overrides and not overrides[0].startswith("--"):
+        parser.error(f"unexpected argument {overrides[0]!r} (overrides are --key value)")
+    configs = [c if c.startswith("zoo:") else os.path.normpath(c) for c in args.config]
+    for config in configs:
+        if not config.startswith("zoo:") and not Path(config).is_file():
+            parser.error(f"--config {config}: no such file")
+    try:
+        grid = parse_grid(args.grid)
+        sweep = Sweep(
+            out=args.out or Path("runs", "sweeps", _stem(configs[-1])),
+            configs=tuple(configs),
+            grid=grid,
+            seeds=None if args.seeds is None else tuple(parse_seeds(args.seeds)),
+            overrides=tuple(overrides),
+            wandb=args.wandb == "true",
+        )
+    except SweepError as e:
+        parser.error(str(e))
+    for spec in args.grid:
+        key = spec.partition("=")[0].strip()
+        if linked_key(key) != key:
+            print(
+                f"note: --grid {key} sweeps {linked_key(key)} (the data follows the model)",
+                file=sys.stderr,
+            )
+    if args.print_commands:
+        try:
+            commands = pending_commands(sweep)
+        except SweepError as e:
+            raise SystemExit(f"error: {e}") from None
+        for command in commands:
+            print(command)
+        print(
+            f"{len(commands)} of {len(sweep.runs)} runs unfinished in {sweep.out}", file=sys.stderr
+        )
+        return
+    # A closed terminal or a scheduler's SIGTERM stops the running fit too, as Ctrl-C does.
+    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        failed = run_sweep(sweep, verbose=args.verbose)
+    except SweepError as e:
+        raise SystemExit(f"error: {e}") from None
+    except KeyboardInterrupt:
+        raise SystemExit(130) from None
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    if failed:
+        raise SystemExit(1)

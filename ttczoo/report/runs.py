@@ -1,0 +1,337 @@
+"""Run, sweep and summary folders read into :class:`Run` records: what a report is made of.
+
+An input is a run folder (``test_metrics.json``, written by ``test`` or ``fit --test_after_fit
+true``, beside ``test_predictions.csv``), a sweep folder (``sweep.json`` of ``python -m ttczoo
+sweep``), a ``runs.json`` summary a previous report wrote (no predictions), or any other folder:
+every run and sweep folder below it. ``LABEL=PATH`` names the runs under PATH.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from ttczoo.results import METRICS_FILE, METRICS_FORMAT
+
+__all__ = [
+    "METRICS_FILE",
+    "SUMMARY_FILE",
+    "SWEEP_FILE",
+    "Run",
+    "check_comparable",
+    "load_runs",
+    "parse_input",
+    "read_errors",
+    "read_summary",
+    "summary_json",
+]
+
+SWEEP_FILE, SWEEP_FORMAT = "sweep.json", "ttczoo.sweep/1"
+SUMMARY_FILE, SUMMARY_FORMAT = "runs.json", "ttczoo.report_runs/1"
+#: Grid keys that set the frames per window: a sweep over them is one Table I series.
+FRAME_KEYS = ("model.num_frames", "data.num_frames")
+#: The keys of test_metrics.json a report reads.
+REQUIRED = (
+    "method",
+    "num_frames",
+    "seed",
+    "data",
+    "split",
+    "horizon_s",
+    "bucket_edges",
+    "model",
+    "constant",
+)
+#: What must agree between runs of one report, and whether --allow_mixed_data lets it differ.
+COMPARED = (("data", True), ("split", True), ("horizon_s", False), ("bucket_edges", False))
+
+
+@dataclass(frozen=True)
+class Run:
+    """One tested run: its label in the report and its ``test_metrics.json`` (nulls as NaN).
+
+    ``source`` is the run folder as given (or as the summary recorded it); ``predictions`` the
+    per-window CSV, None when there is none (a summary's runs).
+    """
+
+    label: str
+    method: str
+    num_frames: int
+    seed: int | None
+    data: str
+    split: str
+    horizon_s: float
+    bucket_edges: tuple[float, ...]
+    model: dict[str, float]
+    constant: dict[str, float]
+    architecture: dict | None
+    source: str
+    predictions: Path | None = None
+
+    def to_json(self) -> dict:
+        """The summary record: everything the tables read, NaN as null."""
+        return {
+            "label": self.label,
+            "method": self.method,
+            "num_frames": self.num_frames,
+            "seed": self.seed,
+            "data": self.data,
+            "split": self.split,
+            "horizon_s": self.horizon_s,
+            "bucket_edges": list(self.bucket_edges),
+            "architecture": self.architecture,
+            "model": _nulls(self.model),
+            "constant": _nulls(self.constant),
+            "run": self.source,
+        }
+
+
+def _nulls(block: dict[str, float]) -> dict[str, float | None]:
+    return {k: None if v != v else v for k, v in block.items()}
+
+
+def _block(value, where: str) -> dict[str, float]:
+    if not isinstance(value, dict) or "mae" not in value or "count" not in value:
+        raise ValueError(f"{where}: expected metrics with 'mae' and 'count', got {value!r}")
+    return {k: math.nan if v is None else float(v) for k, v in value.items()}
+
+
+def _record(doc: dict, where: str, *, label: str, source: str, predictions: Path | None) -> Run:
+    """A Run from a test_metrics.json document or a summary record (``where`` names it)."""
+    missing = [k for k in REQUIRED if k not in doc]
+    if missing:
+        raise ValueError(f"{where}: no {missing[0]!r}")
+    model = _block(doc["model"], f"{where} 'model'")
+    constant = _block(doc["constant"], f"{where} 'constant'")
+    try:
+        return Run(
+            label=label,
+            method=str(doc["method"]),
+            num_frames=int(doc["num_frames"]),
+            seed=None if doc["seed"] is None else int(doc["seed"]),
+            data=str(doc["data"]),
+            split=str(doc["split"]),
+            horizon_s=float(doc["horizon_s"]),
+            bucket_edges=tuple(float(e) for e in doc["bucket_edges"]),
+            model=model,
+            constant=constant,
+            architecture=doc.get("architecture"),
+            source=source,
+            predictions=predictions,
+        )
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{where}: {e}") from None
+
+
+def _read_json(path: Path, fmt: str) -> dict:
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not readable JSON ({e})") from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
+        raise ValueError(f"{path}: expected format {fmt!r}, got {got!r}")
+    return doc
+
+
+def default_label(method: str, num_frames: int) -> str:
+    """The method without its frames ("resnet8+concat+regression, 6 frames" -> "resnet8+concat+
+    regression"), so runs that differ only in frames form one series."""
+    return re.sub(rf",\s*{num_frames} frames?$", "", method)
+
+
+def read_run(folder: Path, *, label: str | None = None, seed: int | None = None) -> Run:
+    """The run in ``folder`` (its test_metrics.json); ``seed`` fills a null seed (a sweep's)."""
+    path = folder / METRICS_FILE
+    doc = _read_json(path, METRICS_FORMAT)
+    if doc.get("seed") is None:
+        doc = {**doc, "seed": seed}
+    predictions = doc.get("predictions")
+    run = _record(
+        doc,
+        str(path),
+        label=label or "",
+        source=str(folder),
+        predictions=folder / predictions if predictions else None,
+    )
+    return (
+        run if label is not None else replace(run, label=default_label(run.method, run.num_frames))
+    )
+
+
+def _value(value) -> str:
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def read_sweep(folder: Path, *, label: str | None = None) -> tuple[list[Run], list[str]]:
+    """The finished runs of the sweep in ``folder`` and a note on the unfinished ones.
+
+    A run's label is ``label`` (default: the sweep folder's name) and its grid point's keys
+    other than the frames (``lr_sweep model.optimizer.init_args.lr=0.001``).
+    """
+    path = folder / SWEEP_FILE
+    doc = _read_json(path, SWEEP_FORMAT)
+    name = label or folder.resolve().name
+    runs, unfinished = [], []
+    for record in doc.get("runs", []):
+        if not isinstance(record, dict) or not isinstance(record.get("dir"), str):
+            raise ValueError(f"{path}: a run without a 'dir': {record!r}")
+        run_dir = folder / record["dir"]
+        if not (run_dir / METRICS_FILE).is_file():
+            unfinished.append(record["dir"])
+            continue
+        point = record.get("point", {})
+        keys = " ".join(f"{k}={_value(v)}" for k, v in point.items() if k not in FRAME_KEYS)
+        runs.append(read_run(run_dir, label=f"{name} {keys}".strip(), seed=record.get("seed")))
+    if not runs:
+        raise ValueError(f"{path}: none of its {len(unfinished)} runs has finished")
+    notes = []
+    if unfinished:
+        notes.append(
+            f"{folder}: {len(unfinished)} of {len(unfinished) + len(runs)} runs unfinished, "
+            f"left out: {', '.join(unfinished)}"
+        )
+    return runs, notes
+
+
+def read_summary(path: Path, *, label: str | None = None) -> list[Run]:
+    """The runs of a ``runs.json`` a report wrote (no predictions: no bootstrap), each with its
+    recorded label, or ``label`` for all."""
+    doc = _read_json(path, SUMMARY_FORMAT)
+    runs = []
+    for i, record in enumerate(doc.get("runs", [])):
+        where = f"{path} run {i}"
+        if not isinstance(record, dict):
+            raise ValueError(f"{where}: expected an object, got {record!r}")
+        runs.append(
+            _record(
+                record,
+                where,
+                label=label or str(record.get("label", "")),
+                source=str(record.get("run", "")),
+                predictions=None,
+            )
+        )
+    if not runs:
+        raise ValueError(f"{path}: no runs")
+    return runs
+
+
+def summary_json(runs: Sequence[Run]) -> str:
+    """The ``runs.json`` text of ``runs`` (deterministic: the same runs give the same bytes)."""
+    doc = {"format": SUMMARY_FORMAT, "runs": [r.to_json() for r in runs]}
+    return json.dumps(doc, indent=2, allow_nan=False) + "\n"
+
+
+def _below(folder: Path, label: str | None) -> tuple[list[Run], list[str]]:
+    """Every run and sweep folder at or below ``folder`` (sorted; hidden folders skipped)."""
+    if (folder / SWEEP_FILE).is_file():
+        return read_sweep(folder, label=label)
+    if (folder / METRICS_FILE).is_file():
+        return [read_run(folder, label=label)], []
+    runs, notes = [], []
+    for child in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        found, found_notes = _below(child, label)
+        runs += found
+        notes += found_notes
+    return runs, notes
+
+
+def parse_input(text: str) -> tuple[str | None, Path]:
+    """``PATH`` or ``LABEL=PATH`` -> (label or None, path); a path that exists wins (sweep run
+    folders have ``=`` in their names)."""
+    if Path(text).exists() or "=" not in text:
+        return None, Path(text)
+    label, path = text.split("=", 1)
+    if not label:
+        raise ValueError(f"{text}: empty label (LABEL=PATH)")
+    return label, Path(path)
+
+
+def read_input(text: str) -> tuple[list[Run], list[str]]:
+    """The runs of one input (see the module's docstring) and its notes."""
+    label, path = parse_input(text)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    if path.is_file():
+        if path.name == METRICS_FILE:
+            return [read_run(path.parent, label=label)], []
+        return read_summary(path, label=label), []
+    if (path / SUMMARY_FILE).is_file() and not (path / METRICS_FILE).is_file():
+        return read_summary(path / SUMMARY_FILE, label=label), []
+    runs, notes = _below(path, label)
+    if not runs:
+        raise ValueError(f"{path}: no run folder ({METRICS_FILE}) or sweep ({SWEEP_FILE}) in it")
+    return runs, notes
+
+
+def check_comparable(runs: Sequence[Run], *, allow_mixed_data: bool = False) -> list[str]:
+    """Raise ValueError naming two runs that differ in data, split, horizon or bucket edges, or
+    that share a label, frames and seed; with ``allow_mixed_data`` a data or split difference
+    is a note instead (the bucket edges and horizon are the tables' columns: always checked)."""
+    notes, first, seen = [], runs[0], {}
+    for run in runs:
+        key = (run.label, run.num_frames, run.seed)
+        if key in seen:
+            raise ValueError(
+                f"runs {seen[key].source} and {run.source} are both {run.label!r}, "
+                f"{run.num_frames} frames, seed {run.seed}: give them labels (LABEL=PATH)"
+            )
+        seen[key] = run
+        for name, may_differ in COMPARED:
+            a, b = getattr(first, name), getattr(run, name)
+            if a == b:
+                continue
+            message = f"runs {first.source} and {run.source} differ in {name}: {a!r} vs {b!r}"
+            if not (may_differ and allow_mixed_data):
+                hint = " (--allow_mixed_data true to go on)" if may_differ else ""
+                raise ValueError(message + hint)
+            notes.append(message + " (mixed data allowed: no bootstrap across it)")
+    return notes
+
+
+def load_runs(
+    inputs: Iterable[str | Path], *, allow_mixed_data: bool = False
+) -> tuple[list[Run], list[str]]:
+    """The runs of ``inputs`` (paths or ``LABEL=PATH``, in order) checked comparable, and the
+    notes to print (unfinished sweep runs, mixed data)."""
+    runs, notes = [], []
+    for text in inputs:
+        found, found_notes = read_input(str(text))
+        runs += found
+        notes += found_notes
+    if not runs:
+        raise ValueError("no inputs")
+    return runs, notes + check_comparable(runs, allow_mixed_data=allow_mixed_data)
+
+
+def read_errors(run: Run) -> dict[tuple[str, int], float]:
+    """|predicted − true| TTC per (recording, end frame) of the run's test_predictions.csv."""
+    if run.predictions is None:
+        raise ValueError(f"{run.source}: no predictions")
+    try:
+        with open(run.predictions, newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as e:
+        raise ValueError(f"{run.predictions}: {e.strerror}") from None
+    errors = {}
+    try:
+        for row in rows:
+            if row["ttc_s"] not in ("", None):
+                key = (row["recording"], int(row["end_frame"]))
+                errors[key] = abs(float(row["ttc_s_pred"]) - float(row["ttc_s"]))
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(
+            f"{run.predictions}: expected columns recording,end_frame,ttc_s_pred,ttc_s ({e})"
+        ) from None
+    if len(errors) != int(run.model["count"]):
+        raise ValueError(
+            f"{run.predictions}: {len(errors)} windows with a target, its {METRICS_FILE} "
+            f"counts {int(run.model['count'])}"
+        )
+    return errors
