@@ -21,10 +21,20 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["METRICS_FILE", "METRICS_FORMAT", "PREDICTIONS_FILE", "json_ready", "write_run_results"]
+__all__ = [
+    "METRICS_FILE",
+    "METRICS_FORMAT",
+    "PREDICTIONS_FILE",
+    "SWEEP_FILE",
+    "SWEEP_FORMAT",
+    "json_ready",
+    "write_run_results",
+]
 
 METRICS_FILE, PREDICTIONS_FILE = "test_metrics.json", "test_predictions.csv"
 METRICS_FORMAT = "ttczoo.test_metrics/1"
+#: A sweep folder's list of its runs (``python -m ttczoo sweep`` writes it, ``report`` reads it).
+SWEEP_FILE, SWEEP_FORMAT = "sweep.json", "ttczoo.sweep/1"
 
 
 def write_run_results(

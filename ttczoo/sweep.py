@@ -34,7 +34,9 @@ from typing import Any, TextIO
 import yaml
 
 from ttczoo.cli import MODEL_TO_DATA
-from ttczoo.results import METRICS_FILE  # written last, atomically: a run with it is finished
+
+# test_metrics.json is written last, atomically: a run with it is finished
+from ttczoo.results import METRICS_FILE, SWEEP_FILE, SWEEP_FORMAT
 
 __all__ = [
     "LOG_FILE",
@@ -55,8 +57,6 @@ __all__ = [
     "run_sweep",
 ]
 
-SWEEP_FORMAT = "ttczoo.sweep/1"
-SWEEP_FILE = "sweep.json"
 RUN_CONFIG = "sweep_run.yaml"
 LOG_FILE = "log.txt"
 #: Keys every run's YAML sets: neither a grid key nor an override may touch them.

@@ -16,7 +16,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ttczoo.results import METRICS_FILE, METRICS_FORMAT
+from ttczoo.results import METRICS_FILE, METRICS_FORMAT, SWEEP_FILE, SWEEP_FORMAT
 
 __all__ = [
     "METRICS_FILE",
@@ -31,7 +31,6 @@ __all__ = [
     "summary_json",
 ]
 
-SWEEP_FILE, SWEEP_FORMAT = "sweep.json", "ttczoo.sweep/1"
 SUMMARY_FILE, SUMMARY_FORMAT = "runs.json", "ttczoo.report_runs/1"
 #: Grid keys that set the frames per window: a sweep over them is one Table I series.
 FRAME_KEYS = ("model.num_frames", "data.num_frames")
