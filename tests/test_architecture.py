@@ -48,8 +48,8 @@ ALLOWED = {
         "cache",
     },  # fmt: skip
     # Experiments: the sweep launches `fit` in subprocesses; the report reads run folders.
-    "sweep": {"cli", "results", "task"},
-    "report": {"metrics", "plots", "results", "task"},
+    "sweep": {"cli", "results"},
+    "report": {"plots", "results"},  # files only: nothing that imports torch
     "__main__": {"cli"},
     "__init__": set(),  # its public names are imported lazily, by module name
 }

@@ -15,7 +15,7 @@ from ttczoo.data.datamodule import ClipDataModule
 from ttczoo.data.sources import Recordings
 from ttczoo.models import create_model
 from ttczoo.models.parts import HEADS
-from ttczoo.module import TTCModule
+from ttczoo.module import NonFiniteLossError, TTCModule
 
 ZOO_ENTRY = "resnet8_concat6.synth"  # shipped, target mean 2.723508
 
@@ -338,3 +338,31 @@ def test_a_diverged_net_ends_with_nan_not_a_crash(mixed_recordings):
     results = _trainer().validate(model, datamodule=data, verbose=False)[0]
     assert results["val/mae"] != results["val/mae"]  # NaN, said as such
     assert model.calibrated_level is None  # nothing fitted from it
+
+
+def test_a_training_step_draws_from_a_seed_of_its_place_in_the_run():
+    """Dropout in step (epoch, batch) is the same whatever drew before: resuming is exact."""
+    model = _tiny(head_args={"hidden_features": 4, "dropout": 0.5})
+    model._step_seed = 3
+    model.on_train_batch_start({}, 5)
+    first = torch.rand(8)
+    torch.rand(100)  # anything else drawing in between (a loader, a sanity check)
+    model.on_train_batch_start({}, 5)
+    assert torch.equal(torch.rand(8), first)
+    model.on_train_batch_start({}, 6)
+    assert not torch.equal(torch.rand(8), first)
+    checkpoint = {"hyper_parameters": {}}
+    model.on_save_checkpoint(checkpoint)
+    restored = _tiny()
+    restored.on_load_checkpoint(checkpoint)
+    assert restored._step_seed == 3
+
+
+def test_a_non_finite_loss_stops_training_naming_the_batch(tiny_recordings):
+    data = ClipDataModule(Recordings(str(tiny_recordings)), num_frames=1, batch_size=4)
+    model = _tiny(target_mean=2.0)
+    with torch.no_grad():
+        next(model.net.head.parameters()).fill_(float("inf"))
+    with pytest.raises(NonFiniteLossError, match=r"the loss is (nan|inf) at epoch 0, step 0") as e:
+        _trainer(max_steps=1, limit_val_batches=0).fit(model, datamodule=data)
+    assert "(recording@end frame): rec_0" in str(e.value)

@@ -220,7 +220,7 @@ def test_the_callback_can_be_turned_off_or_pointed_elsewhere(tmp_path):
 
 
 def test_cli_test_writes_the_plots_into_its_run_folder(tmp_path, monkeypatch):
-    """``test`` of an untrained tiny net with the default loggers (wandb disabled in tests)."""
+    """``test`` of an untrained tiny net: no logger, its folder is ``runs/test/untrained``."""
     from ttczoo.cli.train import run_training
 
     recordings = write_tiny_recordings(tmp_path / "recordings")
@@ -228,7 +228,7 @@ def test_cli_test_writes_the_plots_into_its_run_folder(tmp_path, monkeypatch):
     source = ["--data.source", "Recordings", "--data.source.path", str(recordings)]
     quiet = [*TINY_MODEL_ARGS, *QUIET_TRAINER_ARGS, "--data.batch_size", "8"]
     run_training(["test", *source, *quiet])
-    run = tmp_path / "runs" / "ttczoo" / "version_0"
+    run = tmp_path / "runs" / "test" / "untrained"
     for name in TEST_PLOTS:
         assert_png(run / name)
     # The opt-out reaches the callback (built, not run: the callback's own test runs it).

@@ -7,22 +7,28 @@ fit (one tiny run, shared) -> add_checkpoint -> manifest with computed metrics -
 
 from __future__ import annotations
 
+import csv
+import errno
 import json
+import os
 import shutil
 from pathlib import Path
 
+import lightning as L
 import pytest
 import torch
 import yaml
 
 import ttczoo
 import ttczoo.zoo
+from tests.models.helpers import full_disk
 from tests.zoo.helpers import (
     QUIET,
     TINY_ARCH,
     TINY_MEAN,
     TINY_PARAMETERS,
     TINY_WORLD,
+    cli_error,
     flip_byte,
     multistream_state,
     tiny_net,
@@ -38,13 +44,14 @@ from ttczoo.module import TTCModule
 from ttczoo.publish import (
     add_checkpoint,
     import_nearcollision,
+    publish_entry,
     save_safetensors,
     source_from_config,
     ttcnet_manifest,
 )
 from ttczoo.zoo import ZooError
-from ttczoo.zoo.core import ARCHITECTURE_KEYS, IMPORTED, cached_file, load_state
-from ttczoo.zoo.manifest import FORMAT_VERSION, validate
+from ttczoo.zoo.core import ARCHITECTURE_KEYS, IMPORTED, architecture_of, cached_file, load_state
+from ttczoo.zoo.manifest import FORMAT_VERSION, read_manifest, validate
 from ttczoo.zoo.store import sha256_file
 
 NAME = "resnet8_concat3.tiny"
@@ -263,6 +270,130 @@ def test_test_on_the_entry_reproduces_the_manifest_mae(published, run, entry_zoo
     # The entry's config reached the data through the model: its frames, not the default 6.
     assert cli.datamodule.num_frames == 3
     assert cli.model.target_mean == pytest.approx(published.model["target_mean"], abs=1e-6)
+
+
+class KeepPredictions(L.Callback):
+    """Keeps what ``predict`` forecast for each batch, at full precision (the CSV rounds)."""
+
+    batches: list[tuple[torch.Tensor, torch.Tensor]] = []
+
+    def on_predict_batch_end(self, trainer, module, outputs, batch, batch_idx, dataloader_idx=0):
+        KeepPredictions.batches.append((batch["clip"].cpu(), outputs["ttc_s_pred"].cpu()))
+
+
+def test_the_python_api_and_the_cli_give_the_same_seconds(published, run, entry_zoo, tmp_path):
+    """``python -m ttczoo predict`` and the README's Python (``zoo.load`` + ``predict_seconds``,
+    or ``create_model`` + the run's checkpoint) on the same clips: the same seconds, again on
+    every call, whatever mode the net was in."""
+    KeepPredictions.batches.clear()
+    csv_path = tmp_path / "predictions.csv"
+    ttczoo_main(
+        [
+            "predict",
+            "--config",
+            f"zoo:{NAME}",
+            *run.data,
+            *QUIET,
+            "--trainer.callbacks",
+            "[{class_path: tests.test_publish.KeepPredictions}]",
+            "--prediction_writer.output",
+            str(csv_path),
+        ]
+    )
+    batches = KeepPredictions.batches
+    assert batches and sum(len(seconds) for _, seconds in batches) > 10
+    entry = ttczoo.zoo.load(NAME)  # eval mode
+    fresh = create_model(**architecture_of(published.model))  # training mode
+    fresh.load_weights(run.ckpt)
+    assert fresh.training
+    for clip, cli_seconds in batches:
+        for net in (entry, fresh):
+            seconds = net.predict_seconds(clip)
+            torch.testing.assert_close(seconds, cli_seconds, rtol=0, atol=1e-5)
+            assert torch.equal(net.predict_seconds(clip), seconds)  # again: the same
+    every = torch.cat([seconds for _, seconds in batches])
+    assert ((every >= 0) & (every <= published.model["horizon_s"])).all()
+    written = [float(r["ttc_s_pred"]) for r in csv.DictReader(csv_path.open())]
+    torch.testing.assert_close(torch.tensor(written), every, rtol=0, atol=5e-4)  # 3 decimals
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+
+
+def test_a_full_disk_while_publishing_leaves_the_zoo_as_it_was(
+    published, run, tmp_path, monkeypatch, capsys
+) -> None:
+    """Replacing an entry or adding one: exit 1, what failed said, the zoo byte for byte as it
+    was (and what an add killed before had left, gone)."""
+    import safetensors.torch
+
+    copy = tmp_path / "zoo"
+    shutil.copytree(published.source.parent, copy)
+    before = _files(copy)
+    (copy / f".{NAME}.safetensors.4242.staged").write_bytes(b"left by a killed zoo add")
+    monkeypatch.setattr(safetensors.torch, "save_file", full_disk)
+    for name in (NAME, "other.tiny"):
+        argv = ["zoo", "add", str(run.ckpt), "--name", name, "--description", "x"]
+        argv += ["--zoo_dir", str(copy), "--overwrite", "true", "--no_progress", "true"]
+        err = cli_error(capsys, argv)
+        assert err.startswith(f"error: zoo entry '{name}' was not published: writing weights ")
+        assert err.endswith("No space left on device; nothing was written; the zoo is as it was\n")
+        assert _files(copy) == before
+
+
+def test_publishing_moves_weights_and_manifest_into_place_all_or_nothing(
+    published, tmp_path, monkeypatch
+) -> None:
+    """A full disk while writing the manifest, or a rename that fails after the weights moved:
+    the entry being replaced stays whole. Without a failure both files are the new ones."""
+    copy = tmp_path / "zoo"
+    shutil.copytree(published.source.parent, copy)
+    before = _files(copy)
+    staged = copy / f".{NAME}.safetensors.1.staged"
+    staged.write_bytes(b"new weights")
+    data = json.loads(json.dumps(published.data))
+    data["description"] = "replaced"
+    data["file"].update(sha256=sha256_file(staged), size=staged.stat().st_size)
+    manifest_path = copy / f"{NAME}.yaml"
+    real_write_text, real_replace = Path.write_text, os.replace
+
+    def full_disk_for_yaml(path, *args, **kwargs):
+        if ".yaml" in path.name:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real_write_text(path, *args, **kwargs)
+
+    with monkeypatch.context() as mp:
+        mp.setattr(Path, "write_text", full_disk_for_yaml)
+        with pytest.raises(ZooError, match=rf"^zoo entry '{NAME}' was not published: writing "
+                           r"manifest .* failed: No space left on device; nothing was written; "
+                           "the zoo is as it was$"):  # fmt: skip
+            publish_entry(data, staged, manifest_path)
+    assert _files(copy) == {**before, staged.name: b"new weights"}
+    calls = []
+
+    def fails_on_the_manifests_rename(src, dst):
+        calls.append(Path(dst).name)
+        if Path(dst) == manifest_path and len(calls) == 5:  # the staged manifest -> NAME.yaml
+            raise OSError(errno.EIO, "Input/output error", str(src))
+        return real_replace(src, dst)
+
+    with monkeypatch.context() as mp:
+        mp.setattr(os, "replace", fails_on_the_manifests_rename)
+        with pytest.raises(ZooError, match="was not published: Input/output error: "):
+            publish_entry(data, staged, manifest_path)
+    assert calls[:5] == [
+        f".{NAME}.yaml.{os.getpid()}.staged",  # write_manifest's own temporary file
+        f".{NAME}.yaml.{os.getpid()}.old",
+        f".{NAME}.safetensors.{os.getpid()}.old",
+        f"{NAME}.safetensors",
+        f"{NAME}.yaml",
+    ]
+    assert _files(copy) == {**before, staged.name: b"new weights"}
+    publish_entry(data, staged, manifest_path)
+    after = _files(copy)
+    assert sorted(after) == sorted(before) and after[f"{NAME}.safetensors"] == b"new weights"
+    assert read_manifest(manifest_path).description == "replaced"
 
 
 def test_fit_fine_tunes_the_entry_and_its_checkpoint_needs_no_zoo(

@@ -3,11 +3,15 @@ fake launcher that writes a run's files as fit + test would (the real fit: tests
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
+import re
 import shlex
 import signal
+import socket
+import subprocess
 import sys
 import threading
 import time
@@ -18,8 +22,10 @@ import yaml
 
 from ttczoo.results import write_run_results
 from ttczoo.sweep import (
+    LOCK_FILE,
     RUN_CONFIG,
     SWEEP_FILE,
+    Lock,
     Sweep,
     SweepError,
     format_duration,
@@ -62,9 +68,18 @@ class FakeFit:
         return 0
 
 
+def _config(tmp_path: Path, name: str = "base.yaml") -> str:
+    """A config file (its path): the sweep records its sha256."""
+    path = tmp_path / name
+    if not path.exists():
+        path.write_text("model: {num_frames: 3}\n")
+    return str(path)
+
+
 def _sweep(tmp_path: Path, **kwargs) -> Sweep:
     options = {"grid": {"model.num_frames": [1, 2, 3]}, "seeds": None, "overrides": ()}
-    return Sweep(out=tmp_path / "sw", configs=("base.yaml",), **{**options, **kwargs})
+    configs = (_config(tmp_path),)
+    return Sweep(out=tmp_path / "sw", configs=configs, **{**options, **kwargs})
 
 
 # --- the grid ---------------------------------------------------------------------------------
@@ -155,6 +170,10 @@ def test_nothing_to_sweep_and_folders_that_collide_are_refused():
         (["--test_after_fit", "false"], r"sets test_after_fit itself"),
         (["--seed_everything", "3"], r"sets seed_everything itself"),
         (["--data.num_frames", "3"], r"^--data.num_frames: the data follows the model"),
+        (["--trainer.max_epochs", "1", "-c", "x.yaml"], r"^--config \(or -c\) among the"),
+        (["-c=x.yaml"], r"^--config \(or -c\) among the overrides"),
+        (["-cx.yaml"], r"^--config \(or -c\) among the overrides"),
+        (["--config=x.yaml"], r"^--config \(or -c\) among the overrides"),
     ],
 )
 def test_overrides_that_would_undo_the_sweep_are_refused(tmp_path, overrides, message):
@@ -188,8 +207,8 @@ def test_a_runs_yaml_sets_its_point_seed_and_logs_into_its_folder(tmp_path):
     assert config["checkpoint"]["dirpath"] == f"{folder}/checkpoints"
     command = sweep.command(run)
     assert command[:4] == [sys.executable, "-m", "ttczoo", "fit"]
-    assert command[4:] == ["--config", "base.yaml", "--config", f"{folder}/{RUN_CONFIG}",
-                           "--trainer.max_epochs", "3"]  # fmt: skip
+    assert command[4:] == ["--config", str(tmp_path / "base.yaml"), "--config",
+                           f"{folder}/{RUN_CONFIG}", "--trainer.max_epochs", "3"]  # fmt: skip
 
 
 def test_wandb_adds_an_offline_logger_grouped_by_sweep(tmp_path):
@@ -222,7 +241,8 @@ def test_a_sweep_runs_every_point_in_order_and_records_itself(tmp_path):
     record = json.loads((tmp_path / "sw" / SWEEP_FILE).read_text())
     assert record == {
         "format": "ttczoo.sweep/1",
-        "configs": ["base.yaml"],
+        "configs": [str(tmp_path / "base.yaml")],
+        "config_sha256": [hashlib.sha256(b"model: {num_frames: 3}\n").hexdigest()],
         "overrides": [],
         "grid": {"model.num_frames": [1, 2, 3]},
         "seeds": None,
@@ -320,11 +340,181 @@ def test_an_interrupted_run_is_named_and_the_interrupt_goes_on(tmp_path):
 )
 def test_a_folder_holding_another_sweep_is_refused(tmp_path, change, differ):
     _sweep(tmp_path).open()
-    other = Sweep(**{"out": tmp_path / "sw", "configs": ("base.yaml",),
+    if "configs" in change:
+        change = {"configs": (_config(tmp_path, "other.yaml"),)}
+    other = Sweep(**{"out": tmp_path / "sw", "configs": (_config(tmp_path),),
                      "grid": {"model.num_frames": [1, 2, 3]}, **change})  # fmt: skip
     with pytest.raises(SweepError, match=rf"holds another sweep \(its {differ} differ\); choose"):
         other.open()
     _sweep(tmp_path).open()  # the same sweep resumes
+
+
+def test_the_grid_keys_order_is_part_of_the_sweep(tmp_path):
+    """--grid a --grid b names the folders a=..,b=..: not the sweep of --grid b --grid a."""
+    _sweep(tmp_path, grid={"model.num_frames": [1, 2], "model.fuser": ["concat"]}).open()
+    swapped = _sweep(tmp_path, grid={"model.fuser": ["concat"], "model.num_frames": [1, 2]})
+    with pytest.raises(SweepError, match=r"holds another sweep \(its grid's key order differ\)"):
+        swapped.open()
+
+
+def test_a_config_whose_contents_changed_is_refused(tmp_path):
+    sweep = _sweep(tmp_path)
+    sweep.open()
+    Path(sweep.configs[0]).write_text("model: {num_frames: 4}\n")
+    with pytest.raises(
+        SweepError,
+        match=rf"^--config {tmp_path}/base.yaml: changed since the sweep in {tmp_path}/sw began; "
+        "restore the file, or give another --out$",
+    ):
+        _sweep(tmp_path).open()
+    Path(sweep.configs[0]).write_text("model: {num_frames: 3}\n")
+    _sweep(tmp_path).open()  # restored: it resumes
+
+
+def test_a_sweep_json_without_digests_still_resumes(tmp_path):
+    """Written before the digests were recorded: the configs' paths are all there is to check."""
+    sweep = _sweep(tmp_path)
+    sweep.open()
+    path = tmp_path / "sw" / SWEEP_FILE
+    record = json.loads(path.read_text())
+    del record["config_sha256"]
+    path.write_text(json.dumps(record))
+    _sweep(tmp_path).open()
+
+
+@pytest.mark.parametrize(
+    "text",
+    ['{"model": {"mae": 0.5}', "{}", '{"format": "ttczoo.test_metrics/0", "model": {"mae": 1}}'],
+)
+def test_a_broken_test_metrics_json_is_not_finished_and_the_run_is_redone(tmp_path, text):
+    sweep = _sweep(tmp_path, grid={"model.num_frames": [1, 2]})
+    sweep.open()
+    write_test_metrics(tmp_path / "sw" / "model.num_frames=2", 0.5)
+    broken = tmp_path / "sw" / "model.num_frames=1" / "test_metrics.json"
+    broken.parent.mkdir(parents=True)
+    broken.write_text(text)
+    assert not sweep.is_finished(sweep.runs[0]) and sweep.is_finished(sweep.runs[1])
+    fit, out = FakeFit(), io.StringIO()
+    assert run_sweep(sweep, launcher=fit, out=out) == 0
+    assert len(fit.commands) == 1 and "model.num_frames=1" in fit.commands[0][-1]
+    lines = out.getvalue().splitlines()
+    assert lines[0].endswith("2 runs, 1 finished before")
+    assert lines[1] == "[1/2] model.num_frames=1: its test_metrics.json was not " + (
+        "ttczoo.test_metrics/1: redone"
+    )
+    assert json.loads(broken.read_text())["model"]["mae"] == pytest.approx(0.1)
+
+
+def test_a_run_that_writes_a_broken_test_metrics_json_failed(tmp_path):
+    def fit(command, log, echo):
+        Path(command[-1]).with_name("test_metrics.json").write_text("{")
+        return 0
+
+    sweep, out = _sweep(tmp_path, grid={"model.num_frames": [1]}), io.StringIO()
+    assert run_sweep(sweep, launcher=fit, out=out) == 1
+    assert "failed (exit 0, its test_metrics.json not ttczoo.test_metrics/1)" in out.getvalue()
+
+
+# --- locks: a run another sweep runs now ------------------------------------------------------
+
+
+def _dead_pid() -> int:
+    """The pid of a process of this host that has ended (and was reaped)."""
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid
+
+
+def _lock(folder: Path, pid: int, hostname: str | None = None) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    lock = Lock(pid, hostname or socket.gethostname(), "2024-05-01T10:00:00")
+    assert lock.write(folder / LOCK_FILE)
+    (folder / "checkpoints").mkdir()
+    (folder / "checkpoints" / "last.ckpt").write_text("being written by the other sweep")
+    return folder / LOCK_FILE
+
+
+def test_the_lock_names_this_sweep_while_its_run_runs_and_goes_after(tmp_path):
+    seen = []
+
+    def fit(command, log, echo):
+        seen.append(json.loads((log.parent / LOCK_FILE).read_text()))
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+        return 1
+
+    sweep = _sweep(tmp_path, grid={"model.num_frames": [1, 2]})
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(sweep, launcher=fit, out=io.StringIO())
+    assert [(s["pid"], s["hostname"]) for s in seen] == [(os.getpid(), socket.gethostname())] * 2
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d", seen[0]["started"])
+    assert not list((tmp_path / "sw").glob(f"*/{LOCK_FILE}"))  # after a failure, an interrupt
+
+
+def test_a_run_a_live_sweep_of_this_host_runs_is_skipped_and_its_folder_kept(tmp_path):
+    sweep = _sweep(tmp_path)
+    sweep.open()
+    other = os.getppid()  # a live process that is not this one
+    lock = _lock(tmp_path / "sw" / "model.num_frames=2", other)
+    fit, out = FakeFit(), io.StringIO()
+    assert run_sweep(sweep, launcher=fit, out=out) == 0
+    assert [c[-1].split("/")[-2] for c in fit.commands] == [
+        "model.num_frames=1",
+        "model.num_frames=3",
+    ]
+    assert lock.is_file() and (lock.parent / "checkpoints" / "last.ckpt").is_file()
+    lines = out.getvalue().splitlines()
+    assert lines[2] == (
+        f"[2/3] model.num_frames=2: skipped, running in process {other} since "
+        f"2024-05-01T10:00:00 ({lock})"
+    )
+    assert lines[-1] == "3 runs: 2 finished, 0 failed, 1 skipped (running elsewhere)"
+    # --print_commands leaves it out too, and says why.
+    commands, notes = pending_commands(sweep)
+    assert commands == [] and notes == [
+        f"model.num_frames=2: left out, running in process {other} since 2024-05-01T10:00:00 "
+        f"({lock})"
+    ]
+
+
+def test_another_hosts_lock_is_skipped_with_a_hint(tmp_path):
+    sweep = _sweep(tmp_path, grid={"model.num_frames": [1]})
+    sweep.open()
+    lock = _lock(tmp_path / "sw" / "model.num_frames=1", os.getpid(), "node-17.cluster")
+    out = io.StringIO()
+    assert run_sweep(sweep, launcher=FakeFit(), out=out) == 0
+    assert out.getvalue().splitlines()[1] == (
+        "[1/1] model.num_frames=1: skipped, running elsewhere? (node-17.cluster since "
+        f"2024-05-01T10:00:00): remove {lock} to redo it"
+    )
+    assert lock.is_file() and (lock.parent / "checkpoints" / "last.ckpt").is_file()
+
+
+def test_the_stale_lock_of_a_sweep_that_died_is_removed_and_the_run_redone(tmp_path):
+    sweep = _sweep(tmp_path, grid={"model.num_frames": [1]})
+    sweep.open()
+    lock = _lock(tmp_path / "sw" / "model.num_frames=1", _dead_pid())
+    commands, notes = pending_commands(sweep)  # not running: printed (and the lock kept)
+    assert len(commands) == 1 and notes == [] and lock.is_file()
+    fit, out = FakeFit(), io.StringIO()
+    assert run_sweep(sweep, launcher=fit, out=out) == 0
+    assert len(fit.commands) == 1 and not lock.exists()
+    assert not (lock.parent / "checkpoints").exists()  # the folder was emptied first
+    assert sweep.is_finished(sweep.runs[0])
+
+
+def test_two_sweeps_cannot_both_take_a_run(tmp_path):
+    sweep = _sweep(tmp_path, grid={"model.num_frames": [1]})
+    sweep.open()
+    run = sweep.runs[0]
+    assert sweep.claim(run) is None
+    (sweep.folder(run) / "log.txt").write_text("the first sweep's run")
+    other = Lock(-7, "?", "?")  # what a second sweep of this host finds: the first one's lock
+    assert not other.write(sweep.folder(run) / LOCK_FILE)
+    assert sweep.claim(run) == Lock.read(sweep.folder(run) / LOCK_FILE)  # held (by us: alive)
+    assert (sweep.folder(run) / "log.txt").is_file()
+    sweep.release(run)
+    assert not (sweep.folder(run) / LOCK_FILE).exists()
 
 
 def test_a_folder_of_folders_without_sweep_json_is_refused_a_lone_file_is_not(tmp_path):
@@ -344,13 +534,32 @@ def test_pending_commands_are_the_unfinished_runs_each_with_its_yaml(tmp_path):
     sweep = _sweep(tmp_path, seeds=(0,), overrides=("--trainer.max_epochs", "1 or 2"))
     sweep.open()
     write_test_metrics(tmp_path / "sw" / "model.num_frames=2" / "seed0", 0.4)
-    commands = [shlex.split(line) for line in pending_commands(sweep)]
+    lines, notes = pending_commands(sweep)
+    commands = [shlex.split(line) for line in lines]
+    assert notes == []
     assert [c[-3] for c in commands] == [
         str(tmp_path / "sw" / f"model.num_frames={n}" / "seed0" / RUN_CONFIG) for n in (1, 3)
     ]
     for command in commands:
         assert command[-2:] == ["--trainer.max_epochs", "1 or 2"]
         assert yaml.safe_load(Path(command[-3]).read_text())["seed_everything"] == 0
+
+
+def test_pending_commands_remove_nothing(tmp_path):
+    """A printed command may be running (a SLURM array job): its folder is not emptied."""
+    sweep = _sweep(tmp_path, grid={"model.num_frames": [1, 2]})
+    sweep.open()
+    folder = tmp_path / "sw" / "model.num_frames=1"
+    (folder / "checkpoints").mkdir(parents=True)
+    (folder / "checkpoints" / "last.ckpt").write_text("a running job's")
+    (folder / "test_metrics.json").write_text("{")  # broken: printed again, and noted
+    lines, notes = pending_commands(sweep)
+    assert len(lines) == 2 and (folder / "checkpoints" / "last.ckpt").is_file()
+    assert (folder / "test_metrics.json").read_text() == "{"
+    assert notes == ["model.num_frames=1: its test_metrics.json is not ttczoo.test_metrics/1: "
+                     "run again"]  # fmt: skip
+    assert yaml.safe_load((folder / RUN_CONFIG).read_text())["model"] == {"num_frames": 1}
+    assert [p.name for p in folder.iterdir() if p.name.startswith(".")] == []  # no temp file
 
 
 # --- launch: a real child process -------------------------------------------------------------

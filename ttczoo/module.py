@@ -14,11 +14,19 @@ The net's input (image size, channels, normalisation) is its backbone's; the dat
 windows of ``num_frames`` frames over ``horizon_s`` (the command line links both from here). The
 target mean comes from the weights (``init_weights``, a checkpoint) or, when there are none, from
 the training data at ``setup``.
+
+Resuming: the net's randomness in a training step (dropout) is drawn from a seed of the run's
+seed, the epoch, the batch and the rank, saved in every checkpoint, so a run resumed from a
+checkpoint draws what the uninterrupted run drew (the data's order and augmentation are the data
+module's). A loss that is NaN or infinite stops training with :class:`NonFiniteLossError`, naming
+the epoch, the step and the batch's windows.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 from collections.abc import Sequence
 from typing import Any
 
@@ -38,7 +46,20 @@ from ttczoo.models import TTCNet, create_model
 from ttczoo.models.forecast import Forecast, decode_forecast, seconds_in_horizon
 from ttczoo.task import HORIZON_S
 
-__all__ = ["TTCModule", "without_weight_files"]
+__all__ = ["NonFiniteLossError", "TTCModule", "without_weight_files"]
+
+#: Where a checkpoint keeps the seed of the net's training-step randomness.
+STEP_SEED_KEY = "ttczoo_step_seed"
+
+
+class NonFiniteLossError(FloatingPointError):
+    """The training loss became NaN or infinite; the message names the epoch, step and windows."""
+
+
+def step_seed(seed: int, *counters: int) -> int:
+    """A 63-bit seed of ``seed`` and ``counters`` (epoch, batch, rank): neighbours unrelated."""
+    text = "/".join(str(int(v)) for v in (seed, *counters)).encode()
+    return int.from_bytes(hashlib.blake2b(text, digest_size=8).digest(), "little") >> 1
 
 
 def without_weight_files(config: dict[str, Any]) -> dict[str, Any]:
@@ -156,6 +177,7 @@ class TTCModule(L.LightningModule):
             self.val_events = EventDetection(horizon_s=horizon_s, target_recall=target_recall)
             self.test_events = EventDetection(horizon_s=horizon_s, target_recall=target_recall)
         self.val_concordance, self.test_concordance = ConcordanceIndex(), ConcordanceIndex()
+        self._step_seed: int | None = None  # fixed at the first training step or by a checkpoint
 
     def setup(self, stage: str) -> None:
         # After prepare_data, so the data exists; a checkpoint restored after this overrides it.
@@ -177,8 +199,12 @@ class TTCModule(L.LightningModule):
             # What validation fitted travels with the weights it was fitted for.
             hparams["calibrated_level"] = self.calibrated_level
             hparams["event_threshold"] = self.event_threshold
+        if self._step_seed is not None:
+            checkpoint[STEP_SEED_KEY] = self._step_seed
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
+        if STEP_SEED_KEY in checkpoint:
+            self._step_seed = int(checkpoint[STEP_SEED_KEY])
         # `test --ckpt_path best` restores the best epoch's fitted values, not the last epoch's.
         hparams = checkpoint.get("hyper_parameters") or {}
         for key in ("calibrated_level", "event_threshold"):
@@ -190,6 +216,12 @@ class TTCModule(L.LightningModule):
     @property
     def target_mean(self) -> float:
         return float(self.net.target_mean)
+
+    def log(self, name: str, value: Any, **kwargs: Any) -> None:
+        # Under DDP every logged figure is the whole data's: the metrics' compute syncs their
+        # states (so every rank holds the same value), and losses are averaged over the ranks.
+        kwargs.setdefault("sync_dist", True)
+        super().log(name, value, **kwargs)
 
     def forward(self, clip: torch.Tensor) -> torch.Tensor:
         """Predicted TTC in seconds, (B,), for uint8 or normalised float clips (B,T,C,H,W)."""
@@ -286,8 +318,37 @@ class TTCModule(L.LightningModule):
         self.log(f"{stage}/coverage{level}", out["coverage"])
         return out
 
+    def on_train_batch_start(self, batch: dict, batch_idx: int) -> None:
+        # The step's draws depend on where it is in the run, not on what drew before it (the
+        # loaders, the sanity check, a restart): a resumed run repeats the uninterrupted one.
+        if self._step_seed is None:
+            seed = os.environ.get("PL_GLOBAL_SEED")  # seed_everything's; the CLI always sets it
+            self._step_seed = int(seed) if seed is not None else int(torch.randint(2**31, ()))
+        torch.manual_seed(
+            step_seed(self._step_seed, self.current_epoch, batch_idx, self.global_rank)
+        )
+
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        return self._step(batch, "train", self.train_metric)[0]
+        loss = self._step(batch, "train", self.train_metric)[0]
+        if not bool(torch.isfinite(loss)):
+            raise NonFiniteLossError(self._non_finite_message(loss, batch, batch_idx))
+        return loss
+
+    def _non_finite_message(self, loss: torch.Tensor, batch: dict, batch_idx: int) -> str:
+        datamodule = getattr(self.trainer, "datamodule", None) if self._trainer else None
+        names = datamodule.recording_names() if hasattr(datamodule, "recording_names") else None
+        windows = [
+            f"{names[r] if names is not None else r}@{e}"
+            for r, e in zip(batch["recording"].tolist(), batch["end_frame"].tolist())
+        ]
+        shown = ", ".join(windows[:8]) + (
+            f", … ({len(windows)} in all)" if len(windows) > 8 else ""
+        )
+        return (
+            f"training stopped: the loss is {float(loss)} at epoch {self.current_epoch}, "
+            f"step {self.global_step} (batch {batch_idx} of the epoch); the batch's windows "
+            f"(recording@end frame): {shown}"
+        )
 
     def validation_step(self, batch: dict, batch_idx: int) -> None:
         self._step(batch, "val", self.val_metric)
@@ -341,11 +402,13 @@ class TTCModule(L.LightningModule):
         return out
 
     def _log_metric(self, stage: str, metric: HorizonMAE) -> dict[str, float]:
+        if metric.update_count == 0:  # an epoch without batches: one resumed at its end
+            return {"count": 0}
         results = metric.compute()
         metric.reset()
         if results["count"] == 0:
             return results
-        self.log(f"{stage}/mae", results["mae"], prog_bar=stage == "val", sync_dist=False)
+        self.log(f"{stage}/mae", results["mae"], prog_bar=stage == "val")
         self.log(f"{stage}/std", results["std"])
         if stage != "train":
             for key, value in results.items():

@@ -4,7 +4,9 @@ zoo add run.ckpt --name NAME ──► zoo/NAME.safetensors + zoo/NAME.yaml
     the weights are written first; the metrics are those of a test run *from the written
     file* on the checkpoint's data (its source's test split, or a named benchmark's), so they
     are reproducible by ``python -m ttczoo test --config zoo:NAME --data.source ...`` and never
-    typed.
+    typed. Both files are staged under hidden names (``.NAME.*.staged``) and renamed into place
+    only when everything worked, the manifest last: an error, a full disk or Ctrl-C leaves the
+    zoo (and an entry being replaced) as it was.
 
 zoo import nearcollision FILE --mean 2.98 ──► $TTCZOO_HOME/zoo/<entry>/<entry>.safetensors
     the authors' multi-stream VGG-16 checkpoint, or their VOC-fine-tuned VGG-16 (told apart
@@ -16,7 +18,9 @@ trainer, the data) and writes into the zoo. The zoo itself imports the models on
 
 from __future__ import annotations
 
+import contextlib
 import inspect
+import os
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -25,6 +29,7 @@ import torch
 from torch import Tensor
 
 import ttczoo
+from ttczoo.models.weights import describe_os_error
 from ttczoo.task import FPS
 from ttczoo.zoo.core import (
     ARCHITECTURE_KEYS,
@@ -39,7 +44,7 @@ from ttczoo.zoo.core import (
     zoo_dirs,
 )
 from ttczoo.zoo.errors import ZooError
-from ttczoo.zoo.manifest import Manifest, read_manifest, validate, write_manifest
+from ttczoo.zoo.manifest import NAME_RE, Manifest, read_manifest, validate, write_manifest
 from ttczoo.zoo.store import sha256_file
 
 __all__ = [
@@ -60,15 +65,22 @@ def save_safetensors(
 
     Keep ``metadata`` to one key: safetensors writes several in no fixed order, and the same
     weights would then hash differently from one write to the next.
-    """
-    from safetensors.torch import save_file
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, str(tmp), metadata)
-    tmp.chmod(0o644)
-    tmp.replace(path)
+    Raises:
+        ZooError: The write failed (a full disk), naming the file; nothing is left of it.
+    """
+    try:
+        return _write_safetensors(state, path, metadata)
+    except OSError as e:
+        raise ZooError(describe_os_error(e)) from e
+
+
+def _write_safetensors(
+    state: dict[str, Tensor], path: Path, metadata: dict[str, str] | None
+) -> tuple[str, int]:
+    from ttczoo.models.weights import write_weights
+
+    path = write_weights(state, path, metadata, safetensors=True)
     return sha256_file(path), path.stat().st_size
 
 
@@ -340,15 +352,21 @@ def add_checkpoint(
     from ttczoo.data.datamodule import ClipDataModule
     from ttczoo.metrics import whole_second_edges
     from ttczoo.models import create_model
+    from ttczoo.models.checkpoint import read_checkpoint
     from ttczoo.module import without_weight_files
     from ttczoo.world import Benchmark
 
     checkpoint = Path(checkpoint)
-    if "." not in name or name.startswith(".") or "/" in name:
-        raise ZooError(f"zoo entry name {name!r} must look like architecture.tag")
+    if "." not in name or not NAME_RE.fullmatch(name):  # it names files: no path, no glob
+        raise ZooError(
+            f"zoo entry name {name!r} must look like architecture.tag (letters, digits, '_.+-')"
+        )
     if not checkpoint.is_file():
         raise ZooError(f"checkpoint not found: {checkpoint}")
-    ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
+    try:
+        ckpt = read_checkpoint(checkpoint)
+    except (OSError, ValueError) as e:  # another format, truncated, or a pickle that runs code
+        raise ZooError(str(e)) from None
     hp = ckpt.get("hyper_parameters")
     if not isinstance(hp, dict) or "backbone" not in hp:
         raise ZooError(f"{checkpoint}: not a TTCModule checkpoint (no model hyper_parameters)")
@@ -377,8 +395,12 @@ def add_checkpoint(
     weights = folder / f"{name}.safetensors"
     # Written beside the entry under a temporary name, tested from there, and moved into place
     # with the manifest: a failed test leaves the zoo (and an entry being replaced) as it was.
-    staged = folder / f".{name}.safetensors.staged"
-    sha, size = save_safetensors(net.state_dict(), staged, {"ttczoo_entry": name})
+    _remove_leftovers(folder, name)
+    staged = _staged(weights)
+    try:
+        sha, size = _write_safetensors(net.state_dict(), staged, {"ttczoo_entry": name})
+    except OSError as e:
+        raise not_published(name, e) from e
     if config is None:
         saved = checkpoint.parent.parent / "config.yaml"
         config = str(saved) if saved.is_file() else None
@@ -422,11 +444,75 @@ def add_checkpoint(
             _reference_metrics(data, staged, source, dm_args, datamodule, progress=progress)
         )
         validate(data, manifest_path)
-        staged.replace(weights)
+        publish_entry(data, staged, manifest_path)
     finally:
         staged.unlink(missing_ok=True)
-    write_manifest(data, manifest_path)
     return read_manifest(manifest_path)
+
+
+def _staged(path: Path) -> Path:
+    """A hidden name beside ``path`` for what is not published yet (``zoo list`` reads only
+    ``*.yaml``; the process id keeps two runs apart)."""
+    return path.with_name(f".{path.name}.{os.getpid()}.staged")
+
+
+def _remove_leftovers(folder: Path, name: str) -> None:
+    """Remove what an ``add`` of ``name`` killed midway left (``kill -9`` runs no cleanup):
+    its staged files and a replaced entry's backups, all hidden; the entry stays as it was."""
+    for file in (f"{name}.safetensors", f"{name}.yaml"):
+        # ".F.PID.staged" and ".F.PID.old", and write_atomically's ".F.PID.tmp" of F and of
+        # its staged copy ("..F.PID.staged.PID.tmp")
+        for pattern in (f".{file}.*.staged", f".{file}.*.old", f".{file}.*.tmp", f"..{file}.*"):
+            for leftover in folder.glob(pattern):
+                leftover.unlink(missing_ok=True)
+
+
+def publish_entry(data: dict[str, Any], staged_weights: Path, manifest_path: Path) -> None:
+    """Move tested weights and their manifest into the zoo: all or nothing.
+
+    The manifest is written beside the weights under a hidden name first (a full disk fails
+    here, before anything moved); then the entry being replaced, if any, is set aside, the
+    weights and the manifest are renamed into place (the manifest last: an entry exists once
+    its manifest does) and what was set aside is deleted. A failure in between puts every file
+    back where it was.
+
+    Raises:
+        ZooError: A write or rename failed (named); the zoo is as it was.
+    """
+    weights = manifest_path.with_name(str(data["file"]["path"]))
+    staged_manifest = _staged(manifest_path)
+    set_aside = [p.with_name(f".{p.name}.{os.getpid()}.old") for p in (manifest_path, weights)]
+    moves = [
+        (manifest_path, set_aside[0]),
+        (weights, set_aside[1]),
+        (staged_weights, weights),
+        (staged_manifest, manifest_path),
+    ]
+    done: list[tuple[Path, Path]] = []
+    try:
+        write_manifest(data, staged_manifest)
+        for src, dst in moves:
+            if src.exists():
+                os.replace(src, dst)
+                done.append((src, dst))
+    except BaseException as e:  # Ctrl-C too: every file goes back
+        for src, dst in reversed(done):
+            with contextlib.suppress(OSError):
+                os.replace(dst, src)
+        if isinstance(e, OSError):
+            raise not_published(data["name"], e) from e
+        raise
+    finally:
+        staged_manifest.unlink(missing_ok=True)
+    for old in set_aside:
+        old.unlink(missing_ok=True)
+
+
+def not_published(name: str, error: OSError) -> ZooError:
+    """The error of a write or rename that failed while publishing (a full disk: ENOSPC)."""
+    return ZooError(
+        f"zoo entry {name!r} was not published: {describe_os_error(error)}; the zoo is as it was"
+    )
 
 
 def calibrate_entry(
@@ -501,7 +587,10 @@ def calibrate_entry(
         metrics = {**old, **metrics}
     data["metrics"] = metrics
     validate(data, manifest.source)
-    write_manifest(data, manifest.source)
+    try:
+        write_manifest(data, manifest.source)
+    except OSError as e:
+        raise ZooError(f"zoo entry {name!r} was not recalibrated: {describe_os_error(e)}") from e
     return read_manifest(manifest.source)
 
 
@@ -615,5 +704,11 @@ def import_nearcollision(
             raise ZooError(f"zoo entry {manifest.name!r}: {e}") from e
     target = cached_file(manifest)
     save_safetensors(module.state_dict(), target, {"ttczoo_entry": manifest.name})
-    record_import(manifest, target, file, mean=mean)
+    try:
+        record_import(manifest, target, file, mean=mean)
+    except OSError as e:  # no record: the file is unusable, so it goes too
+        target.unlink(missing_ok=True)
+        raise ZooError(
+            f"zoo entry {manifest.name!r} was not imported: {describe_os_error(e)}"
+        ) from e
     return manifest, target

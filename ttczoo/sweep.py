@@ -5,8 +5,10 @@ overrides, the grid, the seeds and the runs in the order they run) and one folde
 ``key=value[,key=value...]`` then ``/seed<k>`` when seeded. A run folder is the run's log dir:
 ``sweep_run.yaml`` (appended as the last ``--config``: the point, the seed, ``test_after_fit``
 and loggers into the folder), ``log.txt`` (the run's output), ``config.yaml``, ``checkpoints/``
-and, written last and atomically by the test, ``test_metrics.json``. A run with that file is
-finished; a folder without it is removed and the run redone from scratch.
+and, written last and atomically by the test, ``test_metrics.json``. A run whose
+``test_metrics.json`` reads as ``ttczoo.test_metrics/1`` is finished; any other folder is
+emptied and the run redone from scratch, unless ``running.json`` (pid, host, start: written by
+the sweep that runs it, removed after) says another sweep runs it now.
 
 Each run is ``python -m ttczoo fit --config C... --config <run>/sweep_run.yaml OVERRIDES...`` in
 its own subprocess and process group: a crash or a leak stays in the run, and stopping the sweep
@@ -16,6 +18,7 @@ stops the whole run (its data loader workers too).
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import itertools
 import json
 import os
@@ -23,6 +26,7 @@ import re
 import shlex
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -36,16 +40,19 @@ import yaml
 from ttczoo.cli import MODEL_TO_DATA
 
 # test_metrics.json is written last, atomically: a run with it is finished
-from ttczoo.results import METRICS_FILE, SWEEP_FILE, SWEEP_FORMAT
+from ttczoo.results import METRICS_FILE, METRICS_FORMAT, SWEEP_FILE, SWEEP_FORMAT
 
 __all__ = [
+    "LOCK_FILE",
     "LOG_FILE",
     "RUN_CONFIG",
     "SWEEP_FILE",
     "SWEEP_FORMAT",
+    "Lock",
     "Run",
     "Sweep",
     "SweepError",
+    "finished_metrics",
     "format_duration",
     "format_value",
     "launch",
@@ -59,6 +66,8 @@ __all__ = [
 
 RUN_CONFIG = "sweep_run.yaml"
 LOG_FILE = "log.txt"
+#: In a run's folder while a sweep runs it: who (pid, host) since when.
+LOCK_FILE = "running.json"
 #: Keys every run's YAML sets: neither a grid key nor an override may touch them.
 SWEEP_OWNED_KEYS = (
     "trainer.logger",
@@ -207,8 +216,99 @@ def _nested(dotted: dict[str, Any]) -> dict[str, Any]:
 
 
 def _override_keys(overrides: Sequence[str]) -> list[str]:
-    """The dotted keys of command-line overrides (``--trainer.max_epochs 3``, ``--a.b=1``)."""
-    return [a[2:].partition("=")[0] for a in overrides if a.startswith("--") and len(a) > 2]
+    """The dotted keys of command-line overrides (``--trainer.max_epochs 3``, ``--a.b=1``); fit's
+    short ``-c`` (``-c F``, ``-c=F``, ``-cF``) as ``config``."""
+    return [
+        a[2:].partition("=")[0] if a.startswith("--") else "config"
+        for a in overrides
+        if (a.startswith("--") and len(a) > 2) or a.startswith("-c")
+    ]
+
+
+def _sha256(config: str) -> str | None:
+    """The hex sha256 of a config file's bytes (None for ``zoo:NAME``: the package's own)."""
+    if config.startswith("zoo:"):
+        return None
+    try:
+        return hashlib.sha256(Path(config).read_bytes()).hexdigest()
+    except OSError as e:
+        raise SweepError(f"--config {config}: {e.strerror}") from None
+
+
+def finished_metrics(path: Path) -> dict | None:
+    """A run's ``test_metrics.json`` when it parses as ``ttczoo.test_metrics/1``, else None."""
+    try:
+        metrics = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return (
+        metrics if isinstance(metrics, dict) and metrics.get("format") == METRICS_FORMAT else None
+    )
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's
+        return True
+    return True
+
+
+@dataclass(frozen=True)
+class Lock:
+    """``RUN/running.json``: the sweep process (``pid`` on ``hostname``) running the run since
+    ``started`` (local time, ISO 8601)."""
+
+    pid: int
+    hostname: str
+    started: str
+
+    @classmethod
+    def mine(cls) -> Lock:
+        return cls(os.getpid(), socket.gethostname(), time.strftime("%Y-%m-%dT%H:%M:%S"))
+
+    @classmethod
+    def read(cls, path: Path) -> Lock | None:
+        """The lock in ``path``; None when there is none. An unreadable one names pid -1."""
+        try:
+            doc = json.loads(path.read_text())
+            return cls(int(doc["pid"]), str(doc["hostname"]), str(doc["started"]))
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError, KeyError, TypeError):
+            return cls(-1, "?", "?")
+
+    def held(self) -> bool:
+        """Whether the run is (or may be) running: a live process of this host, or another
+        host's (we cannot tell), or an unreadable lock; False for a process here that ended."""
+        if self.pid < 0 or self.hostname != socket.gethostname():
+            return True
+        return _alive(self.pid)
+
+    def why(self, path: Path) -> str:
+        """Why the run is left alone, for a progress line or a note."""
+        if self.pid < 0:
+            return f"{path} is unreadable: remove it to redo the run"
+        if self.hostname != socket.gethostname():
+            since = f"{self.hostname} since {self.started}"
+            return f"running elsewhere? ({since}): remove {path} to redo it"
+        return f"running in process {self.pid} since {self.started} ({path})"
+
+    def write(self, path: Path) -> bool:
+        """Create ``path`` holding this lock, atomically; False when a lock is there already."""
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(
+            json.dumps({"pid": self.pid, "hostname": self.hostname, "started": self.started}) + "\n"
+        )
+        try:
+            os.link(tmp, path)  # fails when the file exists: no two sweeps both take the run
+            return True
+        except FileExistsError:
+            return False
+        finally:
+            tmp.unlink(missing_ok=True)
 
 
 @dataclass(frozen=True)
@@ -240,7 +340,9 @@ class Sweep:
         owned = [k for k in SWEEP_OWNED_KEYS if k != "seed_everything" or self.seeds]
         for key in _override_keys(self.overrides):
             if key == "config":
-                raise SweepError("--config among the overrides: give every --config before them")
+                raise SweepError(
+                    "--config (or -c) among the overrides: give every --config before them"
+                )
             if linked_key(key) != key:
                 raise SweepError(f"--{key}: the data follows the model, give --{linked_key(key)}")
             clash = [k for k in (*self.grid, *owned) if _overlapping(key, k)]
@@ -257,6 +359,7 @@ class Sweep:
         record = {
             "format": SWEEP_FORMAT,
             "configs": list(self.configs),
+            "config_sha256": [_sha256(c) for c in self.configs],
             "overrides": list(self.overrides),
             "grid": self.grid,
             "seeds": None if self.seeds is None else list(self.seeds),
@@ -266,7 +369,8 @@ class Sweep:
 
     def open(self) -> None:
         """Write ``sweep.json`` into a new (or empty) folder, or check that the one there
-        describes this sweep (it is then resumed)."""
+        describes this sweep (it is then resumed): the same configs (and their contents), grid
+        (keys in the same order), seeds and overrides."""
         path = self.out / SWEEP_FILE
         record = self.record()
         if path.is_file():
@@ -279,11 +383,21 @@ class Sweep:
             differ = [
                 k for k in ("configs", "overrides", "grid", "seeds") if found.get(k) != record[k]
             ]
+            if "grid" not in differ and list(found.get("grid") or {}) != list(record["grid"]):
+                differ.append("grid's key order")  # the folder names follow it
             if differ:
                 raise SweepError(
                     f"{self.out} holds another sweep (its {', '.join(differ)} differ); "
                     "choose another --out"
                 )
+            # A sweep.json written before the digests were recorded has none to check.
+            hashes = found.get("config_sha256") or record["config_sha256"]
+            for config, before, now in zip(self.configs, hashes, record["config_sha256"]):
+                if before != now:
+                    raise SweepError(
+                        f"--config {config}: changed since the sweep in {self.out} began; "
+                        "restore the file, or give another --out"
+                    )
             return
         # Folders but no sweep.json: not a sweep, and its folders are not ours to empty (a lone
         # file is fine: `sweep --print_commands > OUT/commands.txt` creates it first).
@@ -296,7 +410,17 @@ class Sweep:
         return self.out / run.dir
 
     def is_finished(self, run: Run) -> bool:
-        return (self.folder(run) / METRICS_FILE).is_file()
+        """The run's ``test_metrics.json`` reads as ``ttczoo.test_metrics/1``."""
+        return finished_metrics(self.folder(run) / METRICS_FILE) is not None
+
+    def is_broken(self, run: Run) -> bool:
+        """The run has a ``test_metrics.json`` that is not a finished one."""
+        return (self.folder(run) / METRICS_FILE).exists() and not self.is_finished(run)
+
+    def holder(self, run: Run) -> Lock | None:
+        """The lock of the sweep that runs ``run`` now, or None (no lock, or a stale one)."""
+        lock = Lock.read(self.folder(run) / LOCK_FILE)
+        return lock if lock is not None and lock.held() else None
 
     def run_config(self, run: Run) -> dict[str, Any]:
         """The run's ``sweep_run.yaml``: its point, seed, test after fit, and its loggers,
@@ -338,30 +462,68 @@ class Sweep:
         ]
         return [self.python, "-m", "ttczoo", "fit", *configs, *self.overrides]
 
-    def reset(self, run: Run) -> None:
-        """Empty the run's folder and write its ``sweep_run.yaml``."""
+    def write_run_config(self, run: Run) -> None:
+        """Write the run's ``sweep_run.yaml`` (through a rename: a fit reading it sees all)."""
         folder = self.folder(run)
-        if folder.exists():
-            shutil.rmtree(folder)
-        folder.mkdir(parents=True)
+        folder.mkdir(parents=True, exist_ok=True)
         text = yaml.safe_dump(self.run_config(run), sort_keys=False)
-        (folder / RUN_CONFIG).write_text(
-            f"# written by python -m ttczoo sweep: {run.label}\n{text}"
-        )
+        tmp = folder / f".{RUN_CONFIG}.{os.getpid()}.tmp"
+        tmp.write_text(f"# written by python -m ttczoo sweep: {run.label}\n{text}")
+        os.replace(tmp, folder / RUN_CONFIG)
 
-    def pending(self) -> list[Run]:
-        """The unfinished runs, their folders reset (a half-written run is redone from scratch)."""
-        todo = [run for run in self.runs if not self.is_finished(run)]
-        for run in todo:
-            self.reset(run)
-        return todo
+    def claim(self, run: Run) -> Lock | None:
+        """Take ``run`` for this process: write its lock (removing a stale one, of a process
+        here that ended), empty its folder but the lock, and write its ``sweep_run.yaml``.
+
+        Returns None, or the lock of the sweep that runs it now (the folder is left alone).
+        """
+        folder = self.folder(run)
+        folder.mkdir(parents=True, exist_ok=True)
+        path, mine = folder / LOCK_FILE, Lock.mine()
+        for _ in range(3):
+            if mine.write(path):
+                break
+            if (other := self.holder(run)) is not None:
+                return other
+            path.unlink(missing_ok=True)  # its sweep has ended: take the run
+        else:
+            raise SweepError(f"{path}: cannot take the run (another sweep keeps taking it)")
+        for child in folder.iterdir():
+            if child.name == LOCK_FILE or child.name.startswith(f".{LOCK_FILE}."):
+                continue  # ours, or another sweep's lock being written
+            if child.is_dir() and not child.is_symlink():
+                shutil.rmtree(child)
+            else:
+                child.unlink()
+        self.write_run_config(run)
+        return None
+
+    def release(self, run: Run) -> None:
+        """Remove the run's lock if it is this process's."""
+        path = self.folder(run) / LOCK_FILE
+        lock = Lock.read(path)
+        if lock is not None and (lock.pid, lock.hostname) == (os.getpid(), socket.gethostname()):
+            path.unlink(missing_ok=True)
 
 
-def pending_commands(sweep: Sweep) -> list[str]:
-    """Open the sweep, reset its unfinished runs and give their shell-quoted command lines
-    (for a scheduler: each runs as is from the sweep's working directory)."""
+def pending_commands(sweep: Sweep) -> tuple[list[str], list[str]]:
+    """Open the sweep, write each unfinished run's ``sweep_run.yaml`` and give their
+    shell-quoted command lines (for a scheduler: each runs as is from the sweep's working
+    directory), and notes. Nothing is removed: a fit overwrites what a folder holds; a run
+    that a sweep runs now is left out (noted)."""
     sweep.open()
-    return [shlex.join(sweep.command(run)) for run in sweep.pending()]
+    commands, notes = [], []
+    for run in sweep.runs:
+        if sweep.is_finished(run):
+            continue
+        if (lock := sweep.holder(run)) is not None:
+            notes.append(f"{run.dir}: left out, {lock.why(sweep.folder(run) / LOCK_FILE)}")
+            continue
+        if sweep.is_broken(run):
+            notes.append(f"{run.dir}: its {METRICS_FILE} is not {METRICS_FORMAT}: run again")
+        sweep.write_run_config(run)
+        commands.append(shlex.join(sweep.command(run)))
+    return commands, notes
 
 
 def _die_with_parent() -> Callable[[], None] | None:
@@ -428,11 +590,11 @@ def format_duration(seconds: float) -> str:
 def _finished_text(path: Path, *, with_ratio: bool) -> str:
     """``MAE 0.934 s (0.61x constant)`` from a run's test_metrics.json."""
     try:
-        metrics = json.loads(path.read_text())
+        metrics = finished_metrics(path) or {}
         mae = metrics["model"]["mae"]
         constant = (metrics.get("constant") or {}).get("mae")
-    except (OSError, ValueError, KeyError, TypeError):
-        return f"{path.name} unreadable"
+    except (KeyError, TypeError, AttributeError):
+        return f"{path.name} without a model MAE"
     if not isinstance(mae, (int, float)):
         return "MAE -"
     ratio = (
@@ -461,8 +623,10 @@ def run_sweep(
 ) -> int:
     """Run the sweep's unfinished runs in order, a progress line each; the number that failed.
 
-    A failed run does not stop the sweep. KeyboardInterrupt stops the running one (its folder is
-    redone next time), says which, and propagates.
+    Each run is taken (:meth:`Sweep.claim`) when its turn comes: one that another sweep runs now
+    is skipped, so two sweeps of one folder share its runs. A failed run does not stop the sweep.
+    KeyboardInterrupt stops the running one (its folder is redone next time), says which, and
+    propagates.
 
     Args:
         launcher: ``launcher(command, log_path, echo=verbose) -> exit status`` (:func:`launch`).
@@ -470,15 +634,22 @@ def run_sweep(
     """
     out = out or sys.stdout
     sweep.open()
-    todo = {run.dir for run in sweep.pending()}
-    n, failed = len(sweep.runs), 0
-    print(f"sweep {sweep.out}: {n} runs, {n - len(todo)} finished before", file=out, flush=True)
+    n, failed, skipped = len(sweep.runs), 0, 0
+    done = sum(sweep.is_finished(run) for run in sweep.runs)
+    print(f"sweep {sweep.out}: {n} runs, {done} finished before", file=out, flush=True)
     for i, run in enumerate(sweep.runs, 1):
         head = f"[{i}/{n}] {run.label}: "
         metrics, log = sweep.folder(run) / METRICS_FILE, sweep.folder(run) / LOG_FILE
-        if run.dir not in todo:
+        if sweep.is_finished(run):
             print(f"{head}finished before ({_finished_text(metrics, with_ratio=False)})", file=out)
             continue
+        broken = sweep.is_broken(run)
+        if (lock := sweep.claim(run)) is not None:
+            skipped += 1
+            print(f"{head}skipped, {lock.why(sweep.folder(run) / LOCK_FILE)}", file=out, flush=True)
+            continue
+        if broken:
+            print(f"{head}its {METRICS_FILE} was not {METRICS_FORMAT}: redone", file=out)
         # The line is completed when the run ends; with the run's output streamed, repeated.
         print(
             f"{head}running, log {log}" if verbose else head,
@@ -493,17 +664,28 @@ def run_sweep(
         except KeyboardInterrupt:
             print(f"{head}interrupted; its folder is redone next time", file=out, flush=True)
             raise
+        finally:
+            sweep.release(run)
         took = format_duration(clock() - start)
-        if metrics.is_file():
+        if sweep.is_finished(run):
             note = "" if status == 0 else f" (but exit {status})"
             text = _finished_text(metrics, with_ratio=True)
             print(f"{head}{text} in {took}{note}", file=out, flush=True)
             continue
         failed += 1
-        why = f"exit {status}" if status else f"exit 0 without {METRICS_FILE}"
+        why = (
+            f"exit {status}"
+            if status
+            else f"exit 0, its {METRICS_FILE} not {METRICS_FORMAT}"
+            if metrics.exists()
+            else f"exit 0 without {METRICS_FILE}"
+        )
         print(f"{head}failed ({why}) after {took}, see {log}", file=out)
         for line in _tail(log):
             print(f"    {line}", file=out)
         out.flush()
-    print(f"{n} runs: {n - failed} finished, {failed} failed", file=out, flush=True)
+    others = f", {skipped} skipped (running elsewhere)" if skipped else ""
+    print(
+        f"{n} runs: {n - failed - skipped} finished, {failed} failed{others}", file=out, flush=True
+    )
     return failed

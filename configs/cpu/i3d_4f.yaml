@@ -2,7 +2,7 @@
 # pool fuser and the regression head.
 seed_everything: 0
 trainer:
-  max_epochs: 2
+  max_epochs: 6
   accelerator: auto
   devices: 1
   log_every_n_steps: 20
@@ -28,7 +28,7 @@ model:
   lr_scheduler:
     class_path: torch.optim.lr_scheduler.CosineAnnealingLR
     init_args:
-      T_max: 2
+      T_max: 6
 data:
   # The quickstart's world (cached after `make demo`): 160 recordings x 20 s at 64 px, stereo.
   source:

@@ -1,9 +1,9 @@
 # Table II on this CPU, row "multi-stream VGG-16, 6 frames" (the paper's best): VGG-16 with shared
-# weights over 6 frames at 32 px, from scratch, the concat fuser and the regression head; one epoch
-# (~2,100 clips). A CPU-sized stand-in for configs/paper/msvgg6.yaml.
+# weights over 6 frames at 32 px, from scratch, the concat fuser and the regression head; 3 epochs
+# of ~2,100 clips (~6 minutes each on 2 cores). A CPU-sized stand-in for configs/paper/msvgg6.yaml.
 seed_everything: 0
 trainer:
-  max_epochs: 1
+  max_epochs: 3
   accelerator: auto
   devices: 1
   log_every_n_steps: 20
@@ -31,7 +31,7 @@ model:
   lr_scheduler:
     class_path: torch.optim.lr_scheduler.CosineAnnealingLR
     init_args:
-      T_max: 1
+      T_max: 3
 data:
   # The quickstart's world (cached after `make demo`): 160 recordings x 20 s at 64 px, stereo.
   source:

@@ -246,3 +246,25 @@ def test_annotate_folder_failure_names_recording(tmp_path):
     fix = Corrections.from_dict({0: {"label": 1}})
     with pytest.raises(ValueError, match="need a 'recordings"):
         annotate_folder(src, out, calib=CALIB, boxes_dir=box_root, corrections=fix)
+
+
+def test_ctrl_c_mid_annotation_leaves_nothing_half_made_and_the_rerun_finishes(
+    tmp_path, monkeypatch
+):
+    src, box_root = raw_folder(tmp_path)
+    out = tmp_path / "out"
+    real, resized = annotate_module._resize, []
+
+    def interrupted(img, size):
+        resized.append(size)
+        if len(resized) == 21:  # a: 6 frames x 2 cameras; b: its left camera and 2 right frames
+            raise KeyboardInterrupt
+        return real(img, size)
+
+    monkeypatch.setattr(annotate_module, "_resize", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        annotate_folder(src, out, calib=CALIB, boxes_dir=box_root, image_size=16, progress=False)
+    assert sorted(p.name for p in out.iterdir()) == ["a"] and is_complete_recording(out / "a")
+    monkeypatch.setattr(annotate_module, "_resize", real)
+    done = annotate_folder(src, out, calib=CALIB, boxes_dir=box_root, image_size=16, progress=False)
+    assert [p.name for p in done] == ["a", "b"] and Recording(out / "b").labels.tolist() == LABELS

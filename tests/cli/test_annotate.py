@@ -3,6 +3,7 @@ are one line, and the command starts without the training stack."""
 
 from __future__ import annotations
 
+import errno
 import json
 import subprocess
 import sys
@@ -28,12 +29,16 @@ def run(capsys, *args: str) -> tuple[str, str]:
     return captured.out, captured.err
 
 
-def fails(capsys, *args: str) -> str:
-    """Run a command that must fail; its stderr."""
+def fails(capsys, *args: str, code: int | None = None) -> str:
+    """Run a command that must fail (with exit status ``code``, when given); its stderr, which
+    must be a message, not a traceback."""
     with pytest.raises(SystemExit) as info:
-        main(list(args))
+        ttczoo_main(["annotate", *args])
     assert info.value.code not in (0, None)
-    return capsys.readouterr().err
+    assert code is None or info.value.code == code
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "Traceback" not in err and "usage:" not in err, err
+    return err
 
 
 @pytest.fixture
@@ -139,7 +144,7 @@ def test_the_command_line_gives_what_the_python_api_gives(scene_args, capsys):
 )
 def test_bad_options_are_refused(scene_args, capsys, extra, message):
     tmp_path, _, _, args, _ = scene_args
-    err = fails(capsys, *args, "--out", str(tmp_path / "o"), *extra)
+    err = fails(capsys, *args, "--out", str(tmp_path / "o"), *extra, code=2)
     assert message in err
     assert not (tmp_path / "o").exists()
 
@@ -154,15 +159,17 @@ def test_tool_errors_are_one_line(tmp_path, capsys):
         "frcnn",
         "--out",
         str(tmp_path / "o"),
+        code=2,
     )
-    assert (
-        err.strip() == "error: --detector frcnn needs --detector_weights FILE (nothing downloads)"
-    )
+    assert err.splitlines() == [
+        "error: --detector frcnn needs --detector_weights FILE (nothing downloads)",
+        "  hint: see python -m ttczoo annotate --help",
+    ]
     bad = tmp_path / "bad.json"
     bad.write_text(
         json.dumps({"K": [[1]], "extrinsic": CALIB.extrinsic.tolist(), "image_size": [1, 1]})
     )
-    err = fails(capsys, str(tmp_path), "--calib", str(bad), "--boxes", "b", "--out", "x")
+    err = fails(capsys, str(tmp_path), "--calib", str(bad), "--boxes", "b", "--out", "x", code=1)
     assert err.startswith("error: ") and "K must be 3×3" in err
     err = fails(
         capsys,
@@ -173,8 +180,31 @@ def test_tool_errors_are_one_line(tmp_path, capsys):
         "b",
         "--out",
         str(tmp_path / "o"),
+        code=1,
     )
-    assert err.startswith("error: ") and "gone.mat" in err
+    assert "gone.mat" in err
+
+
+def test_a_bad_box_file_is_a_data_error_naming_its_line(scene_args, capsys):
+    tmp_path, _, box_root, args, _ = scene_args
+    (box_root / "a" / "frame_0003.txt").write_text("1 2 3\n")
+    err = fails(capsys, *args, "--out", str(tmp_path / "o"), "--no_progress", "true", code=1)
+    assert "annotating a.mat failed:" in err and "frame_0003.txt line 1" in err
+    assert list((tmp_path / "o").iterdir()) == []
+
+
+def test_a_full_disk_names_the_recording_and_what_failed(scene_args, capsys, monkeypatch):
+    import ttczoo.data.recordings as recordings
+
+    def full_disk(*args):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(recordings, "_write_labels", full_disk)
+    tmp_path, _, _, args, _ = scene_args
+    err = fails(capsys, *args, "--out", str(tmp_path / "o"), "--no_progress", "true", code=1)
+    assert f"recording {tmp_path / 'o' / 'a'}: writing labels.csv failed: No space left" in err
+    assert "hint: free space on that disk" in err
+    assert list((tmp_path / "o").iterdir()) == []
 
 
 # ------------------------------------------------------------------------- the HOG detector

@@ -56,6 +56,12 @@ def test_out_writes_a_run_folder_per_method_with_the_printed_figures(world_home,
         metrics = json.loads((tmp_path / "b" / method / "test_metrics.json").read_text())
         assert metrics["method"] == method and metrics["num_frames"] == 3
         assert metrics["architecture"] is None and metrics["seed"] is None
+        assert (
+            metrics["data_id"]
+            == json.loads((tmp_path / "b" / "constant" / "test_metrics.json").read_text())[
+                "data_id"
+            ]
+        )
         assert metrics["model"]["mae"] == pytest.approx(mae, abs=5e-4)  # printed to 3 decimals
         assert metrics["constant"]["mae"] == pytest.approx(printed["constant"], abs=5e-4)
         with open(tmp_path / "b" / method / "test_predictions.csv", newline="") as f:

@@ -16,11 +16,15 @@ import torch
 
 from tests.convert.helpers import MEAN, original_state_dict
 from tests.models.helpers import (
+    assert_payload_runs,
     assert_states_equal,
+    full_disk,
     keras_weights,
+    malicious_file,
     random_dronet_state,
     write_keras_h5,
 )
+from tests.zoo.helpers import cli_error
 from ttczoo.cli import main
 from ttczoo.cli.convert import main as convert_main
 from ttczoo.convert.nearcollision import convert_nearcollision
@@ -117,48 +121,89 @@ def test_convert_nearcollision_writes_a_state_dict_with_the_given_mean(
 
 
 @pytest.mark.parametrize(
-    ("args", "message"),
+    ("args", "message", "code"),
     [
-        (["--mean", "3"], "absent.pth"),
-        ([], r"give --mean S or --mean_from WINDOWS.h5 \(one of them\)"),
+        (["--mean", "3"], r"absent.pth", 1),
+        ([], r"give --mean S or --mean_from WINDOWS.h5 \(one of them\)", 2),
+        (["--mean", "fast"], r'Parser key "mean"', 2),
     ],
-    ids=["missing_file", "no_mean"],
+    ids=["missing_file", "no_mean", "bad_mean"],
 )
-def test_convert_nearcollision_errors(tmp_path, args: list[str], message: str) -> None:
+def test_convert_nearcollision_errors(tmp_path, capsys, args, message, code) -> None:
     out = tmp_path / "x.safetensors"
-    # Tool errors exit with "error: ..." as the exit status (printed by Python, status 1).
-    with pytest.raises(SystemExit, match=f"^error: .*{message}"):
-        convert_main(["nearcollision", str(tmp_path / "absent.pth"), *args, "--out", str(out)])
+    argv = ["convert", "nearcollision", str(tmp_path / "absent.pth"), *args, "--out", str(out)]
+    cli_error(capsys, argv, code=code, says=f"^error: .*{message}")
     assert not out.exists()
 
 
-def test_convert_nearcollision_errors_about_the_file(paper_file, tmp_path) -> None:
+def test_convert_nearcollision_errors_about_the_file(paper_file, tmp_path, capsys) -> None:
     out = tmp_path / "x.safetensors"
     windows = windows_file(tmp_path / "windows.h5", mean=MEAN)
     cases = {
         "both means": (
             ["--mean", "3", "--mean_from", str(windows)],
             "give --mean S or --mean_from",
+            2,
         ),
         "no Mean": (
             ["--mean_from", str(windows_file(tmp_path / "no_mean.h5", mean=None))],
             "no_mean.h5: no 'Mean' dataset",
+            1,
         ),
         "frames": (
             ["--mean", "3", "--num_frames", "6"],
             f"num_frames=6 given.*means {FRAMES} frames",
+            1,
         ),
     }
-    for args, message in cases.values():
-        with pytest.raises(SystemExit, match=f"^error: .*{message}"):
-            convert_main(["nearcollision", str(paper_file), *args, "--out", str(out)])
+    for args, message, code in cases.values():
+        argv = ["convert", "nearcollision", str(paper_file), *args, "--out", str(out)]
+        cli_error(capsys, argv, code=code, says=f"^error: .*{message}")
     assert not out.exists()
 
 
+def test_convert_names_a_weights_file_of_the_wrong_kind(dronet_state, tmp_path, capsys) -> None:
+    """DroNet's Keras file to the paper's converter, a torch state dict to DroNet's: exit 1, the
+    file named, a hint saying what each converter reads."""
+    h5 = write_keras_h5(tmp_path / "model_weights.h5", keras_weights(dronet_state))
+    pth = tmp_path / "other.pth"
+    torch.save({"features.0.weight": torch.zeros(2)}, pth)
+    out = tmp_path / "x.safetensors"
+    err = cli_error(capsys, ["convert", "nearcollision", str(h5), "--mean", "3", "--out", str(out)])
+    assert err.startswith(f"error: {h5}: no 'conv_layer.weight', so this is not the paper's")
+    assert "\n  hint: convert reads the authors' files as published" in err
+    err = cli_error(capsys, ["convert", "dronet", str(pth), "--out", str(out)])
+    assert err.startswith(f"error: {pth}: no key such as 'backbone.conv1.weight', so these are ")
+    assert not out.exists()
+
+
+def test_convert_refuses_a_pickle_that_would_run_code(tmp_path, capsys) -> None:
+    assert_payload_runs(tmp_path)
+    marker = tmp_path / "ran.marker"
+    evil = malicious_file(tmp_path / "NearCollision.pth", marker)
+    out = tmp_path / "x.safetensors"
+    err = cli_error(
+        capsys, ["convert", "nearcollision", str(evil), "--mean", "3", "--out", str(out)]
+    )
+    assert err.startswith(f"error: {evil}: refused: it holds a Python object (exec) that would run")
+    assert not marker.exists() and not out.exists()
+
+
+def test_convert_on_a_full_disk_leaves_no_half_file(paper_file, tmp_path, monkeypatch, capsys):
+
+    import safetensors.torch
+
+    monkeypatch.setattr(safetensors.torch, "save_file", full_disk)
+    out = tmp_path / "out" / "x.safetensors"
+    argv = ["convert", "nearcollision", str(paper_file), "--mean", "3", "--out", str(out)]
+    err = cli_error(capsys, argv)
+    assert err.startswith(f"error: writing weights {out} failed: No space left on device; ")
+    assert list(out.parent.iterdir()) == []
+
+
 def test_convert_options_are_spelled_with_underscores(paper_file, tmp_path, capsys) -> None:
-    with pytest.raises(SystemExit) as info:
-        convert_main(["nearcollision", str(paper_file), "--mean", "3"])  # no --out
-    assert info.value.code == 2 and "out" in capsys.readouterr().err
+    err = cli_error(capsys, ["convert", "nearcollision", str(paper_file), "--mean", "3"], code=2)
+    assert "nearcollision.out" in err and "hint: python -m ttczoo convert --help" in err
     with pytest.raises(SystemExit) as info:
         main(["convert", "--help"])
     assert info.value.code == 0
@@ -197,12 +242,12 @@ def test_convert_dronet(dronet_state, tmp_path, suffix, capsys) -> None:
     assert_states_equal(ResNet8(pretrained=out).state_dict(), backbone)
 
 
-def test_convert_dronet_errors(dronet_state, tmp_path) -> None:
+def test_convert_dronet_errors(dronet_state, tmp_path, capsys) -> None:
     layers = keras_weights(dronet_state)
     del layers["conv2d_5"]
     h5 = write_keras_h5(tmp_path / "broken.h5", layers)
-    with pytest.raises(SystemExit, match=r"^error: .*no weights for Keras layer 'conv2d_5'"):
-        convert_main(["dronet", str(h5), "--out", str(tmp_path / "x.pt")])
-    with pytest.raises(SystemExit, match=r"^error: DroNet weights not found: .*absent.h5"):
-        convert_main(["dronet", str(tmp_path / "absent.h5"), "--out", str(tmp_path / "x.pt")])
+    broken = ["convert", "dronet", str(h5), "--out", str(tmp_path / "x.pt")]
+    cli_error(capsys, broken, says=r"^error: .*no weights for Keras layer 'conv2d_5'")
+    absent = ["convert", "dronet", str(tmp_path / "absent.h5"), "--out", str(tmp_path / "x.pt")]
+    cli_error(capsys, absent, says=r"^error: DroNet weights not found: .*absent.h5")
     assert not (tmp_path / "x.pt").exists()

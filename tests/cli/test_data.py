@@ -4,6 +4,7 @@ data follows ``model.num_frames`` / ``model.horizon_s``), and its text summary."
 from __future__ import annotations
 
 import dataclasses
+import errno
 import re
 
 import numpy as np
@@ -184,9 +185,8 @@ def test_a_benchmark_fixes_the_split_and_scores_every_test_window(tiny_world, mo
     every = ClipDataModule(split, num_frames=2)
     assert int(table["test"][1]) == len(every.windows("test"))
     assert int(table["val"][1]) < len(every.windows("val"))
-    with pytest.raises(SystemExit):
-        main([*args, "--data.source.test_fraction", "0.5"])
-    assert "test_fraction" in capsys.readouterr().err
+    err = error_of(capsys, *args, "--data.source.test_fraction", "0.5", code=2)
+    assert "Option 'test_fraction' is not accepted" in err
 
 
 def test_summary_of_an_h5_source(tmp_path):
@@ -264,3 +264,114 @@ def test_summary_counts_the_windows_without_a_near_collision(recordings):
         assert found[split] == [int(every.event_free.sum()), int(every.censored.sum())]
     assert sum(c for _, c in found.values()) > 0  # 40-frame recordings end in censored windows
     assert rows(text)["train"][1] == str(len(data.windows("train")))  # the split table is intact
+
+
+# ------------------------------------------------------------------ bad input, as one message
+
+
+def error_of(capsys, *args: str, code: int) -> str:
+    """``data ARGS`` must fail with ``code``, in one short message; its stderr."""
+    with pytest.raises(SystemExit) as info:
+        ttczoo_main(["data", *args])
+    err = capsys.readouterr().err
+    assert info.value.code == code, err
+    err = err[err.find("error: ") :]  # after the progress bars of what ran
+    assert err.startswith("error: ") and len(err.strip().splitlines()) <= 2, err
+    assert "Traceback" not in err and "usage:" not in err
+    return err
+
+
+def recordings_source(path) -> list[str]:
+    return ["--data.source", "Recordings", "--data.source.path", str(path)]
+
+
+def h5_source(path) -> list[str]:
+    return ["--data.source", f"{{class_path: H5Windows, init_args: {{files: {{train: {path}}}}}}}"]
+
+
+def test_a_missing_recordings_folder(tmp_path, capsys):
+    err = error_of(capsys, *recordings_source(tmp_path / "nowhere"), code=1)
+    assert f"recordings folder {tmp_path / 'nowhere'} does not exist" in err and "hint:" in err
+
+
+def test_an_incomplete_recording_is_reported_not_left_out(recordings, capsys):
+    (recordings / "rec_3" / "meta.json").unlink()
+    err = error_of(capsys, *recordings_source(recordings), code=1)
+    assert "1 incomplete recording folder(s): rec_3: meta.json is missing" in err
+    assert "hint: an interrupted write or copy?" in err
+
+
+def test_a_binary_label_file(recordings, capsys):
+    (recordings / "rec_2" / "labels.csv").write_bytes(bytes(range(256)))
+    err = error_of(capsys, *recordings_source(recordings), code=1)
+    assert f"{recordings / 'rec_2' / 'labels.csv'}: not a text CSV" in err
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"skip": ("labels",)}, "missing dataset(s) ['labels']; found keys"),
+        ({"rgb": np.zeros((12, 6, 16, 16), np.uint8)}, "rgb has shape (12, 6, 16, 16), expected"),
+    ],
+)
+def test_an_h5_file_without_a_dataset_or_with_the_wrong_shapes(tmp_path, capsys, kwargs, message):
+    path = write_h5(tmp_path / "paper.h5", **kwargs)
+    err = error_of(capsys, *h5_source(path), code=1)
+    assert f"{path}: {message}" in err and "hint: an .h5 window file holds rgb" in err
+
+
+def test_a_file_that_is_not_hdf5(tmp_path, capsys):
+    path = tmp_path / "paper.h5"
+    path.write_text("windows")
+    assert f"{path}: not a readable HDF5 file" in error_of(capsys, *h5_source(path), code=1)
+
+
+def test_a_file_that_is_not_a_video(tmp_path, capsys):
+    (tmp_path / "walk.mp4").write_text("not a video")
+    args = ["--data.source", "Videos", "--data.source.path", str(tmp_path)]
+    assert f"{tmp_path / 'walk.mp4'}: OpenCV cannot open it" in error_of(capsys, *args, code=1)
+    args[-1] = str(write_h5(tmp_path / "paper.h5"))
+    assert "paper.h5: not a video file" in error_of(capsys, *args, code=1)
+
+
+def test_a_truncated_video_names_the_frame_and_leaves_no_cache_entry(tmp_path, capsys):
+    from ttczoo.cache import ttczoo_home
+
+    video = write_video(tmp_path / "cut.avi", 40, fps=10.0)
+    video.write_bytes(video.read_bytes()[: video.stat().st_size // 2])
+    args = ["--data.source", "Videos", "--data.source.path", str(video)]
+    err = error_of(capsys, *args, "--data.source.store_size", "16", code=1)
+    assert re.search(r"cut\.avi: decoding stopped at frame \d+ of the 40 the container", err)
+    assert "hint: copy or re-encode it again; allow_truncated: true" in err
+    assert list((ttczoo_home() / "videos").iterdir()) == []
+
+
+def test_a_full_disk_says_what_failed_and_what_to_free(recordings, tmp_path, capsys, monkeypatch):
+    import ttczoo.data.recordings as recordings_module
+
+    def full_disk(*args):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(recordings_module, "_write_labels", full_disk)
+    world = "{class_path: SyntheticWorld, init_args: {num_recordings: 1, duration_s: 1.0}}"
+    world = world.replace("}}", ", image_size: 16, stereo: false}}")
+    err = error_of(capsys, "--data.source", world, code=1)
+    assert re.search(r"rec_0000: writing labels\.csv failed: No space left on device", err)
+    assert "hint: free space on that disk" in err
+
+
+def test_bad_options_and_values_are_usage_errors_named_before_anything_is_read(tmp_path, capsys):
+    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
+    good.write_text(f"data:\n  source: {{class_path: Recordings, init_args: {{path: {tmp_path}}}}}")
+    bad.write_text("data:\n  source:\n    init_args: {val_fraktion: 0.2}\n")
+    err = error_of(capsys, "--config", str(good), "--config", str(bad), code=2)
+    assert err.startswith(f"error: {bad}: ") and "'val_fraktion' is not accepted" in err
+    assert "hint: see python -m ttczoo data --help" in err
+    assert "must be >= 1, got 0" in error_of(capsys, "--data.num_frames", "0", code=2)
+    assert "Got value: many" in error_of(capsys, "--data.num_frames", "many", code=2)
+    recs = recordings_source(tmp_path)  # never the default world, if an error is missed
+    assert "--data.batchsize" in error_of(capsys, *recs, "--data.batchsize", "4", code=2)
+    bad.write_text("data: {source: [\n")
+    assert f"config file {bad}: while parsing" in error_of(capsys, "--config", str(bad), code=2)
+    missing = tmp_path / "gone.yaml"
+    assert f"config file {missing} does not exist" in error_of(capsys, "-c", str(missing), code=2)

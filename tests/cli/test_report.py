@@ -95,6 +95,15 @@ def test_usage_errors_exit_2(tmp_path, capsys):
     assert "missing: no such file or folder" in capsys.readouterr().err
 
 
+def test_an_out_inside_a_sweep_given_as_input_exits_2_writing_nothing(tmp_path, capsys):
+    sweep = write_sweep(tmp_path / "frames", frames=(2, 3), seeds=(0,))
+    with pytest.raises(SystemExit) as e:
+        main(["report", str(sweep), "--out", str(sweep / "report")])
+    assert e.value.code == 2
+    assert f"--out {sweep / 'report'} is inside the sweep folder {sweep}" in capsys.readouterr().err
+    assert not (sweep / "report").exists()
+
+
 def test_reading_runs_needs_neither_torch_nor_lightning():
     code = (
         "import sys, ttczoo.cli.report, ttczoo.report;"

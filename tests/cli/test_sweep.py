@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 import ttczoo.cli.sweep as sweep_cli
-from tests.test_sweep import FakeFit
+from tests.test_sweep import FakeFit, write_test_metrics
 from ttczoo.cli import main
 from ttczoo.sweep import RUN_CONFIG, run_sweep
 
@@ -65,6 +65,7 @@ def test_help_shows_an_example(capsys):
     out = capsys.readouterr().out
     assert "python -m ttczoo sweep --config configs/quickstart.yaml --grid model.num_frames=" in out
     assert "--print_commands" in out
+    assert "running.json" in out and "removes nothing" in out
 
 
 @pytest.mark.parametrize(
@@ -79,6 +80,7 @@ def test_help_shows_an_example(capsys):
         (["--config", "base.yaml"], "nothing to sweep"),
         (["--config", "base.yaml", "--seeds", "0", "stray"], "unexpected argument 'stray'"),
         (["--config", "base.yaml", "--seeds", "0", "--trainer.logger", "false"], "sets trainer"),
+        (["--config", "base.yaml", "--seeds", "0", "--a.b", "1", "-c", "x.yaml"], "(or -c)"),
     ],
 )
 def test_usage_errors_exit_2_naming_the_option(in_tmp, capsys, args, message):
@@ -105,10 +107,13 @@ def test_print_commands_prints_one_runnable_line_per_unfinished_run(in_tmp, caps
         assert config["model"] == {"num_frames": frames} and config["seed_everything"] == seed
     assert "note: --grid data.num_frames sweeps model.num_frames" in captured.err
     assert "4 of 4 runs unfinished" in captured.err
-    # A run finished by its scheduled command is left out next time.
-    (out / "model.num_frames=2" / "seed0" / "test_metrics.json").write_text("{}")
+    # A run finished by its scheduled command is left out next time; a broken one is not.
+    write_test_metrics(out / "model.num_frames=2" / "seed0", 0.5)
+    (out / "model.num_frames=1" / "seed1" / "test_metrics.json").write_text("{}")
     main([*args, "--print_commands", "--trainer.max_epochs", "2"])
-    assert len(capsys.readouterr().out.splitlines()) == 3
+    captured = capsys.readouterr()
+    assert len(captured.out.splitlines()) == 3
+    assert "note: model.num_frames=1/seed1: its test_metrics.json is not " in captured.err
 
 
 def test_a_failed_run_makes_exit_status_1_and_another_sweep_in_the_folder_is_refused(
@@ -182,6 +187,8 @@ def test_a_real_sweep_killed_after_its_first_run_resumes_with_the_rest(
     # The second fit is in a process group of its own, yet it does not outlive the sweep.
     _wait_for(lambda: not _processes_running(str(second / RUN_CONFIG)), 10, "the orphan's end")
     assert not (second / "test_metrics.json").exists()
+    # The dead sweep's lock is left behind; the rerun finds its process gone and takes the run.
+    assert json.loads((second / "running.json").read_text())["pid"] == killed.pid
     metrics_mtime = (first / "test_metrics.json").stat().st_mtime_ns
     checkpoints = sorted((first / "checkpoints").iterdir())
 
@@ -192,6 +199,7 @@ def test_a_real_sweep_killed_after_its_first_run_resumes_with_the_rest(
     assert "[1/2] model.num_frames=2: finished before (MAE " in out
     assert "[2/2] model.num_frames=3: MAE " in out and "x constant) in " in out
     assert out.endswith("2 runs: 2 finished, 0 failed\n")
+    assert not list(Path("sw").glob("*/running.json"))
     assert (first / "test_metrics.json").stat().st_mtime_ns == metrics_mtime
     assert sorted((first / "checkpoints").iterdir()) == checkpoints
     for folder, frames in ((first, 2), (second, 3)):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
+import json
 import os
 from pathlib import Path
 
@@ -119,6 +120,10 @@ def test_test_after_fit_writes_the_results_report_reads(trained):
     assert metrics["architecture"]["backbone"] == "resnet8"
     assert metrics["checkpoint"].endswith(".ckpt") and "best-" in metrics["checkpoint"]
     assert "recordings" in metrics["data"]
+    # Where the data lies is not what it is: no folder above the recordings' own.
+    assert str(trained["root"]) not in metrics["data"] and "recordings: " in metrics["data"]
+    assert len(metrics["data_id"]) == 12
+    assert isinstance(metrics["seed"], int)  # trained in this process: the seed it ran with
     with open(run / "test_predictions.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == metrics["model"]["count"] > 0
@@ -129,6 +134,34 @@ def test_test_after_fit_writes_the_results_report_reads(trained):
     constant = metrics["constant"]
     assert constant["count"] == metrics["model"]["count"] and constant["mae"] > 0
     assert not list(run.glob(".*.tmp"))  # written through a temporary file, renamed
+
+
+def test_test_after_fit_prints_one_table_and_none_of_lightnings(trained):
+    assert trained["out"].count("MAE ± std") == 1
+    assert "Test metric" not in trained["out"]  # Lightning's own results table
+
+
+def test_test_makes_no_run_of_its_own_and_writes_beside_the_checkpoint(trained, in_tmp, capfd):
+    """A config's loggers are fit's: they say where ``--ckpt_path best`` looks, but ``test``
+    starts none (no version_N, no wandb run); its files go to <run>/test/<checkpoint>/."""
+    config = in_tmp / "fit.yaml"
+    runs = trained["root"] / "runs"
+    config.write_text(
+        "trainer:\n  logger:\n    - class_path: lightning.pytorch.loggers.CSVLogger\n"
+        f"      init_args: {{save_dir: {runs}, name: ttczoo}}\n"
+    )
+    args = ["test", "--config", str(config), *_source(trained["recordings"]), *QUIET]
+    main([*args, "--ckpt_path", "best", "--trainer.limit_test_batches", "2"])
+    best = trained["best"][0]
+    folder = trained["run"] / "test" / best.stem
+    assert json.loads((folder / "test_metrics.json").read_text())["checkpoint"] == str(best)
+    assert (folder / "config.yaml").is_file() and (folder / "bucket_mae.png").is_file()
+    assert sorted(p.name for p in (runs / "ttczoo").iterdir()) == ["version_0"]
+    assert not (in_tmp / "runs").exists()
+    out, err = capfd.readouterr()
+    assert out.count("MAE ± std") == 1 and "Test metric" not in out
+    for noise in ("Tip: For seamless", "LeafSpec", "anonymous setting", "dirpath has changed"):
+        assert noise not in err, err
 
 
 def test_the_checkpoint_records_its_target_mean_and_no_init_weights(trained):
@@ -149,6 +182,19 @@ def test_test_from_a_checkpoint_brings_its_frames_and_horizon_to_the_data(traine
     assert clip.shape[1:] == (3, 3, 16, 16)  # (B, T, C, H, W): windows of 3 frames
     assert cli.model.target_mean == pytest.approx(trained["target_mean"])
     assert cli.model.net.input_spec.image_size == (16, 16)
+
+
+def test_a_test_of_a_checkpoint_alone_records_no_seed_and_the_same_data(trained, in_tmp):
+    import json
+
+    out = in_tmp / "tested"
+    args = ["test", *_source(trained["recordings"]), *QUIET, "--ckpt_path", str(trained["best"][0])]
+    run_training([*args, "--trainer.logger", "false", "--test_results.output", str(out)])
+    metrics = json.loads((out / "test_metrics.json").read_text())
+    fitted = json.loads((trained["run"] / "test_metrics.json").read_text())
+    assert metrics["seed"] is None  # this process trained nothing: no seed to claim
+    assert metrics["checkpoint"] == str(trained["best"][0])
+    assert metrics["data_id"] == fitted["data_id"] and metrics["data"] == fitted["data"]
 
 
 def test_predict_from_the_checkpoint_covers_every_window(trained, in_tmp):

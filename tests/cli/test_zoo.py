@@ -7,6 +7,7 @@ value (``--no_progress true``); a problem a user can act on exits with ``error: 
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -17,11 +18,13 @@ import torch
 import yaml
 
 import ttczoo.zoo
+from tests.models.helpers import assert_payload_runs, malicious_file
 from tests.zoo.helpers import (
     FORMAT1_DIR,
     FORMAT1_NAME,
     FORMAT2_DIR,
     REPO_ZOO,
+    cli_error,
     flip_byte,
     format1_state,
     multistream_state,
@@ -30,8 +33,11 @@ from tests.zoo.helpers import (
     write_tiny_entry,
 )
 from ttczoo.cli import main as ttczoo_main
+from ttczoo.cli.errors import UserError
 from ttczoo.cli.zoo import main
 from ttczoo.zoo.core import cached_file
+from ttczoo.zoo.manifest import write_manifest
+from ttczoo.zoo.store import sha256_file
 from ttczoo.zoo.table import ZOO_TABLE_BEGIN, ZOO_TABLE_END, markdown_table
 
 MS = "msvgg16_concat6.nearcollision"
@@ -68,18 +74,14 @@ def test_no_command_prints_the_commands(capsys) -> None:
 
 
 def test_an_unknown_command_is_an_error(capsys) -> None:
-    with pytest.raises(SystemExit) as exit_info:
-        main(["lsit"])
-    assert exit_info.value.code == 2
-    assert "error: unknown zoo command 'lsit'" in capsys.readouterr().err
+    err = cli_error(capsys, ["zoo", "lsit"], code=2)
+    assert err.startswith("error: unknown zoo command 'lsit'; did you mean list?\n  hint: ")
 
 
 def test_import_dronet_is_gone(tmp_path, capsys) -> None:
     """DroNet's entry is shipped (zoo/dronet.yaml): there is no importer for it any more."""
-    with pytest.raises(SystemExit) as exit_info:
-        main(["import", "dronet", str(tmp_path / "model_weights.h5")])
-    assert exit_info.value.code not in (0, None)
-    assert "dronet" in capsys.readouterr().err
+    err = cli_error(capsys, ["zoo", "import", "dronet", str(tmp_path / "model_weights.h5")], code=2)
+    assert "dronet" in err and "--help" in err
 
 
 def test_python_m_ttczoo_zoo(capsys) -> None:
@@ -123,10 +125,10 @@ def test_list_skips_a_broken_manifest_and_verify_does_not(tmp_path, monkeypatch,
     out, err = capsys.readouterr()
     assert "x.tiny" in out and "y.broken" not in out
     assert err.strip().startswith("warning: skipped manifest") and "y.broken.yaml" in err
-    with pytest.raises(SystemExit, match=r"^error: manifest .*y\.broken\.yaml.*: missing field"):
-        main(["verify"])
-    with pytest.raises(SystemExit, match=r"^error: manifest .*y\.broken\.yaml"):
-        main(["table"])
+    cli_error(
+        capsys, ["zoo", "verify"], says=r"^error: manifest .*y\.broken\.yaml.*: missing field"
+    )
+    cli_error(capsys, ["zoo", "table"], says=r"^error: manifest .*y\.broken\.yaml")
 
 
 def test_show(capsys) -> None:
@@ -199,17 +201,21 @@ def test_config_prints_the_entry_as_a_config(capsys) -> None:
 
 
 def test_config_of_what_is_no_ttcnet(capsys) -> None:
-    with pytest.raises(SystemExit, match=r"^error: zoo entry 'dronet' holds a dronet, not a whole"):
-        main(["config", "dronet"])
+    cli_error(
+        capsys,
+        ["zoo", "config", "dronet"],
+        says=r"^error: zoo entry 'dronet' holds a dronet, not a whole",
+    )
     assert capsys.readouterr().out == ""
 
 
 @pytest.mark.parametrize("command", ["get", "show", "config"])
-def test_an_unknown_name_lists_close_matches(command) -> None:
-    with pytest.raises(
-        SystemExit, match=r"^error: unknown zoo entry 'dronet2'; did you mean dronet"
-    ):
-        main([command, "dronet2"])
+def test_an_unknown_name_lists_close_matches(command, capsys) -> None:
+    cli_error(
+        capsys,
+        ["zoo", command, "dronet2"],
+        says=r"^error: unknown zoo entry 'dronet2'; did you mean dronet",
+    )
 
 
 # --- get, verify ----------------------------------------------------------------------------
@@ -229,22 +235,24 @@ def test_get_a_url_entry_into_the_cache(zoo, tmp_path, capsys) -> None:
     assert target.is_file()
 
 
-def test_get_offline_says_what_to_do(zoo, monkeypatch) -> None:
+def test_get_offline_says_what_to_do(zoo, monkeypatch, capsys) -> None:
     data, _ = write_tiny_entry(zoo, "x.tiny")
     (zoo / "x.tiny.safetensors").unlink()
     del data["file"]["path"]
     data["file"]["url"] = "https://example.invalid/models/x.tiny.safetensors"
-    from ttczoo.zoo.manifest import write_manifest
-
     write_manifest(data, zoo / "x.tiny.yaml")
     monkeypatch.setenv("TTCZOO_OFFLINE", "1")
-    with pytest.raises(SystemExit, match=r"^error: zoo entry x.tiny .*TTCZOO_OFFLINE"):
-        main(["get", "x.tiny", "--no_progress", "true"])
+    cli_error(
+        capsys,
+        ["zoo", "get", "x.tiny", "--no_progress", "true"],
+        says=r"^error: zoo entry x.tiny .*TTCZOO_OFFLINE",
+    )
 
 
-def test_get_an_import_entry_says_how() -> None:
-    with pytest.raises(SystemExit, match=rf"^error: .*zoo import nearcollision FILE --name {VOC}"):
-        main(["get", VOC])
+def test_get_an_import_entry_says_how(capsys) -> None:
+    cli_error(
+        capsys, ["zoo", "get", VOC], says=rf"^error: .*zoo import nearcollision FILE --name {VOC}"
+    )
 
 
 def test_verify_all_ok_prints_every_entry(capsys) -> None:
@@ -260,8 +268,9 @@ def test_verify_fails_on_a_bad_file(zoo, capsys) -> None:
     for path in REPO_ZOO.iterdir():
         shutil.copy2(path, zoo / path.name)
     flip_byte(zoo / "dronet.safetensors")
-    with pytest.raises(SystemExit, match="^1 file"):
+    with pytest.raises(UserError, match=r"^1 file\(s\) failed verification") as err:
         main(["verify"])
+    assert err.value.code == 1
     out = capsys.readouterr().out
     assert any(line.startswith("dronet ") and "BAD: " in line for line in out.splitlines())
     assert (zoo / "dronet.safetensors").is_file()  # a shipped file is never deleted
@@ -273,8 +282,11 @@ def test_verify_fails_on_a_bad_file(zoo, capsys) -> None:
 def test_table_write_and_check(tmp_path, capsys) -> None:
     readme = tmp_path / "README.md"
     readme.write_text(f"# X\n{ZOO_TABLE_BEGIN}\nstale\n{ZOO_TABLE_END}\n")
-    with pytest.raises(SystemExit, match="the zoo table is out of date; run zoo table --write"):
-        main(["table", "--check", str(readme)])
+    cli_error(
+        capsys,
+        ["zoo", "table", "--check", str(readme)],
+        says=r"^error: .*the zoo table is out of date\n  hint: python -m ttczoo zoo table --write",
+    )
     main(["table", "--write", str(readme)])
     assert f"{readme}: zoo table updated" in capsys.readouterr().out
     assert markdown_table(ttczoo.zoo.manifests()) in readme.read_text()
@@ -282,13 +294,20 @@ def test_table_write_and_check(tmp_path, capsys) -> None:
     assert f"{readme}: zoo table up to date" in capsys.readouterr().out
     main(["table"])
     assert capsys.readouterr().out.strip() == markdown_table(ttczoo.zoo.manifests())
-    with pytest.raises(SystemExit, match=r"^error: give --write or --check, not both"):
-        main(["table", "--write", str(readme), "--check", str(readme)])
+    cli_error(
+        capsys,
+        ["zoo", "table", "--write", str(readme), "--check", str(readme)],
+        says=r"^error: give --write or --check, not both",
+    )
     readme.write_text("no markers\n")
-    with pytest.raises(SystemExit, match=r"^error: .*no zoo table markers"):
-        main(["table", "--check", str(readme)])
-    with pytest.raises(SystemExit, match=r"^error: .*No such file"):
-        main(["table", "--write", str(tmp_path / "missing.md")])
+    cli_error(
+        capsys, ["zoo", "table", "--check", str(readme)], says=r"^error: .*no zoo table markers"
+    )
+    cli_error(
+        capsys,
+        ["zoo", "table", "--write", str(tmp_path / "missing.md")],
+        says=r"^error: .*No such file",
+    )
 
 
 # --- add ------------------------------------------------------------------------------------
@@ -315,19 +334,132 @@ def test_add_prints_the_metrics(run, tmp_path, capsys) -> None:
     assert data["format_version"] == ttczoo.zoo.FORMAT_VERSION
     assert data["licence"] == "CC-BY-4.0" and data["description"] == "from the CLI"
     # An entry of that name is replaced only when asked to.
-    with pytest.raises(SystemExit, match=r"^error: .*resnet8_concat3.cli.yaml exists"):
-        main([*args, "--zoo_dir", str(zoo_dir), "--no_progress", "true"])
+    cli_error(
+        capsys,
+        ["zoo", *args, "--zoo_dir", str(zoo_dir), "--no_progress", "true"],
+        says=r"^error: .*resnet8_concat3.cli.yaml exists",
+    )
     again = [*args[:-1], "replaced", "--zoo_dir", str(zoo_dir), "--no_progress", "true"]
     main([*again, "--overwrite", "true"])
     replaced = yaml.safe_load(manifest_path.read_text())
     assert replaced["description"] == "replaced" and replaced["metrics"] == data["metrics"]
 
 
-def test_add_refuses_a_name_without_a_tag(run, tmp_path) -> None:
-    with pytest.raises(SystemExit, match=r"^error: zoo entry name 'noseparator' must look like"):
-        main(["add", str(run.ckpt), "--name", "noseparator", "--description", "x"])
-    with pytest.raises(SystemExit, match=r"^error: checkpoint not found"):
-        main(["add", str(tmp_path / "nope.ckpt"), "--name", "a.b", "--description", "x"])
+def test_add_refuses_a_name_without_a_tag(run, tmp_path, capsys) -> None:
+    argv = ["zoo", "add", str(run.ckpt), "--name", "noseparator", "--description", "x"]
+    cli_error(capsys, argv, says=r"^error: zoo entry name 'noseparator' must look like")
+    argv = ["zoo", "add", str(tmp_path / "nope.ckpt"), "--name", "a.b", "--description", "x"]
+    cli_error(capsys, argv, says=r"^error: checkpoint not found")
+
+
+def _truncated_checkpoint(run, path: Path) -> Path:
+    data = run.ckpt.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    return path
+
+
+def _weights_file(run, path: Path) -> Path:
+    from ttczoo.models.weights import write_weights
+
+    return write_weights({"w": torch.zeros(2)}, path.with_suffix(".safetensors"))
+
+
+@pytest.mark.parametrize(
+    ("make", "says"),
+    [
+        (_truncated_checkpoint, "not a readable ttczoo checkpoint: truncated: its zip archive"),
+        (_weights_file, "is a safetensors weights file .*not a training checkpoint"),
+    ],
+    ids=["truncated", "safetensors"],
+)
+def test_add_names_a_file_that_is_no_checkpoint(run, tmp_path, capsys, make, says) -> None:
+    """Said before any data is read or anything written: exit 1, the file named."""
+    path = make(run, tmp_path / "run.ckpt")
+    zoo_dir = tmp_path / "zoo"
+    argv = ["zoo", "add", str(path), "--name", "a.b", "--description", "x"]
+    cli_error(capsys, [*argv, "--zoo_dir", str(zoo_dir)], says=f"^error: {path}:? {says}")
+    assert not zoo_dir.exists()
+
+
+def test_add_refuses_a_checkpoint_that_would_run_code(tmp_path, capsys) -> None:
+    assert_payload_runs(tmp_path, checkpoint=True)
+    marker = tmp_path / "ran.marker"
+    evil = malicious_file(tmp_path / "evil.ckpt", marker, checkpoint=True)
+    err = cli_error(capsys, ["zoo", "add", str(evil), "--name", "a.b", "--description", "x"])
+    assert err.startswith(f"error: {evil}: refused: it holds a Python object (exec) that would")
+    assert not marker.exists()
+
+
+# The real `zoo add` in a child process whose test run never ends (it waits to be killed).
+_ADD_THAT_HANGS = """
+import sys, time
+import ttczoo.publish
+from ttczoo.cli import main
+
+def hang(*args, **kwargs):
+    print("staged", flush=True)
+    time.sleep(600)
+
+ttczoo.publish.fit_on_validation = hang
+main(["zoo", "add", *sys.argv[1:]])
+"""
+
+
+def test_add_killed_midway_leaves_nothing_that_looks_published(run, tmp_path, monkeypatch):
+    """``kill -9`` while the staged weights are being tested: the zoo lists no such entry and
+    holds no file of its name, only a hidden staged one, which the next ``add`` removes."""
+    zoo_dir = tmp_path / "zoo"
+    args = [str(run.ckpt), "--name", "x.killed", "--description", "x", "--zoo_dir", str(zoo_dir)]
+    child = subprocess.Popen(
+        [sys.executable, "-c", _ADD_THAT_HANGS, *args, "--no_progress", "true"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        env={**os.environ, "TTCZOO_HOME": str(run.home)},
+        cwd=tmp_path,
+        text=True,
+    )
+    try:
+        assert child.stdout.readline() == "staged\n"
+    finally:
+        child.kill()
+        child.wait(timeout=60)
+    left = sorted(p.name for p in zoo_dir.iterdir())
+    assert len(left) == 1 and left[0].startswith(".x.killed.safetensors.") and "staged" in left[0]
+    monkeypatch.setenv("TTCZOO_ZOO_DIR", str(zoo_dir))
+    assert ttczoo.zoo.list() == []
+    monkeypatch.setenv("TTCZOO_HOME", str(run.home))
+    main(["add", *args, "--no_progress", "true"])
+    assert sorted(p.name for p in zoo_dir.iterdir()) == ["x.killed.safetensors", "x.killed.yaml"]
+
+
+def test_add_without_its_arguments_is_a_usage_error(capsys) -> None:
+    err = cli_error(capsys, ["zoo", "add"], code=2)
+    assert err == (
+        "error: python -m ttczoo zoo add: the following arguments are required: checkpoint, "
+        "name, description\n  hint: python -m ttczoo zoo add --help lists the options\n"
+    )
+
+
+def test_a_damaged_zoo_file_is_one_message(zoo, capsys) -> None:
+    """A file that fails its hash or size names the entry, the file and both values; one that
+    passes its hash but is no safetensors file (published broken) fails when loaded."""
+    write_tiny_entry(zoo, "x.tiny")
+    weights = zoo / "x.tiny.safetensors"
+    good = weights.read_bytes()
+    flip_byte(weights)
+    err = cli_error(capsys, ["zoo", "get", "x.tiny", "--no_progress", "true"])
+    assert err.startswith(f"error: zoo entry x.tiny: {weights} is not the published file ")
+    assert "(expected sha256 " in err and "; delete it and fetch it again" in err
+    weights.write_bytes(good[: len(good) // 2])
+    err = cli_error(capsys, ["zoo", "get", "x.tiny", "--no_progress", "true"])
+    assert f"(expected {len(good)} bytes, found {len(good) // 2} bytes)" in err
+    data, _ = write_tiny_entry(zoo, "x.tiny")  # published cut off: its hash is the cut file's
+    weights.write_bytes(good[: len(good) // 2])
+    data["file"].update(sha256=sha256_file(weights), size=weights.stat().st_size)
+    write_manifest(data, zoo / "x.tiny.yaml")
+    err = cli_error(capsys, ["export", "zoo:x.tiny", "--out", str(zoo.parent / "out")])
+    assert err.startswith(f"error: zoo:x.tiny: zoo entry 'x.tiny': {weights} is not a valid ")
+    assert not (zoo.parent / "out").exists()
 
 
 # --- import ---------------------------------------------------------------------------------
@@ -347,17 +479,26 @@ def test_import_nearcollision(tmp_path, capsys) -> None:
     assert "with --mean 3.1: the weights' target mean is 3.1 s, not the manifest's 2.98 s" in out
 
 
-def test_import_refuses_files_that_are_no_state_dict(tmp_path) -> None:
+def test_import_refuses_files_that_are_no_state_dict(tmp_path, capsys) -> None:
     garbage = tmp_path / "garbage.pth"
     garbage.write_bytes(b"this is not a torch file")
-    with pytest.raises(SystemExit, match=rf"^error: {garbage}: cannot be read as "):
-        main(["import", "nearcollision", str(garbage)])
+    cli_error(
+        capsys,
+        ["zoo", "import", "nearcollision", str(garbage)],
+        says=rf"^error: {garbage}: cannot be read as ",
+    )
     other = tmp_path / "other.pth"
     torch.save({"encoder.weight": torch.zeros(2, 2)}, other)
-    with pytest.raises(SystemExit, match=r"^error: .*neither of the paper's layouts"):
-        main(["import", "nearcollision", str(other)])
-    with pytest.raises(SystemExit, match=r"^error: file to import not found"):
-        main(["import", "nearcollision", str(tmp_path / "nope.pth")])
+    cli_error(
+        capsys,
+        ["zoo", "import", "nearcollision", str(other)],
+        says=r"^error: .*neither of the paper's layouts",
+    )
+    cli_error(
+        capsys,
+        ["zoo", "import", "nearcollision", str(tmp_path / "nope.pth")],
+        says=r"^error: file to import not found",
+    )
 
 
 # --- the training CLI reads an entry as a config (--config zoo:NAME) -------------------------

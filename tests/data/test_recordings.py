@@ -1,6 +1,10 @@
 """Recording folders: writing atomically, reading lazily, bad folders named; label CSVs."""
 
+import errno
 import json
+import pickle
+import re
+import warnings
 
 import numpy as np
 import pytest
@@ -9,10 +13,12 @@ from tests.conftest import write_tiny_recording
 from ttczoo.data.recordings import (
     Recording,
     RecordingError,
+    RecordingWriteError,
     RecordingWriter,
     find_recordings,
     is_complete_recording,
     read_label_csv,
+    remove_partial_recordings,
 )
 
 
@@ -88,6 +94,101 @@ def test_a_folder_without_meta_is_incomplete(tmp_path):
         Recording(path)
     (path / "meta.json").write_text(json.dumps(meta))
     assert is_complete_recording(path)
+
+
+def _truncate(path, keep: int = 200) -> None:
+    path.write_bytes(path.read_bytes()[:keep])
+
+
+DAMAGE = {
+    "meta.json is missing": lambda rec: (rec / "meta.json").unlink(),
+    "meta.json is not valid JSON": lambda rec: _truncate(rec / "meta.json", 20),
+    "meta.json has no num_frames": lambda rec: (rec / "meta.json").write_text(
+        json.dumps({"format": "ttczoo-recording", "fps": 10})
+    ),
+    "labels.csv is missing": lambda rec: (rec / "labels.csv").unlink(),
+    "left.npy is truncated": lambda rec: _truncate(rec / "left.npy"),
+    "right.npy is missing (camera right)": lambda rec: (rec / "right.npy").unlink(),
+}
+
+
+@pytest.mark.parametrize("problem", DAMAGE)
+def test_an_incomplete_recording_is_an_error_naming_it_and_what_it_lacks(tmp_path, problem):
+    for r in range(3):
+        write_tiny_recording(tmp_path / f"rec_{r}", np.zeros(4, dtype=np.uint8))
+    DAMAGE[problem](tmp_path / "rec_1")
+    message = rf"{tmp_path}: 1 incomplete recording folder\(s\): rec_1: {re.escape(problem)}"
+    with pytest.raises(RecordingError, match=message) as info:
+        find_recordings(tmp_path)  # not two recordings: the split of the others would change
+    assert "interrupted write or copy" in info.value.hint
+    assert not is_complete_recording(tmp_path / "rec_1")
+    with pytest.raises(RecordingError, match=rf"recording {tmp_path / 'rec_1'} is incomplete"):
+        find_recordings(tmp_path / "rec_1")  # the folder given is the recording
+
+
+def test_other_folders_are_passed_over_and_temporary_ones_left_out_with_a_warning(tmp_path):
+    rec = write_tiny_recording(tmp_path / "rec_0", np.zeros(4, dtype=np.uint8))
+    (tmp_path / "plots").mkdir()
+    (tmp_path / "plots" / "errors.png").write_bytes(b"")
+    partial = tmp_path / "rec_1.partial-0badf00d"
+    partial.mkdir()
+    (partial / "left.npy").write_bytes(b"")
+    with pytest.warns(UserWarning, match=r"left out 1 temporary folder.*rec_1\.partial-0badf00d"):
+        assert find_recordings(tmp_path) == [rec]
+    assert remove_partial_recordings(tmp_path) == [partial]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert find_recordings(tmp_path) == [rec]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plots", "rec_0"]
+
+
+def test_a_binary_label_file_names_the_file(tmp_path):
+    path = write_tiny_recording(tmp_path / "rec_2", np.zeros(4, dtype=np.uint8))
+    (path / "labels.csv").write_bytes(bytes(range(256)))
+    match = r"rec_2.labels\.csv: not a text CSV \(byte 128 is not UTF-8 text\)"
+    with pytest.raises(RecordingError, match=match) as info:
+        Recording(path)
+    assert "frame,near_collision" in info.value.hint
+
+
+def test_a_data_errors_hint_survives_pickling():  # an error raised in a worker process
+    error = pickle.loads(pickle.dumps(RecordingError("rec_3: meta.json is missing", hint="redo")))
+    assert str(error) == "rec_3: meta.json is missing" and error.hint == "redo"
+
+
+@pytest.mark.parametrize(
+    ("failing", "step"),
+    [
+        ("os.posix_fallocate", "allocating left.npy"),  # a full disk found before any frame
+        ("ttczoo.data.recordings._write_labels", "writing labels.csv"),
+        ("numpy.savez_compressed", "writing ground_truth.npz"),
+    ],
+)
+def test_a_full_disk_keeps_the_recording_there_and_names_the_step(
+    tmp_path, monkeypatch, failing, step
+):
+    path = write_tiny_recording(tmp_path / "rec", np.array([0, 1, 1, 0], np.uint8))
+    before = {f.name: f.read_bytes() for f in path.iterdir()}
+
+    def full_disk(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    if failing == "os.posix_fallocate" and not hasattr(__import__("os"), "posix_fallocate"):
+        pytest.skip("no posix_fallocate here: frames are written as they come")
+    monkeypatch.setattr(failing, full_disk)
+    message = (
+        rf"recording .*rec: {step}.* failed: No space left on device; nothing of it was "
+        r"written \(the recording already there is kept\)"
+    )
+    with pytest.raises(RecordingWriteError, match=message) as info:
+        with RecordingWriter(path, num_frames=2, height=4, width=4) as w:
+            for i in range(2):
+                w.write_frame("left", i, np.full((4, 4, 3), 9, np.uint8))
+            w.set_labels(np.zeros(2))
+            w.set_ground_truth(distance_m=np.ones(2))
+    assert info.value.errno == errno.ENOSPC and isinstance(info.value, OSError)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rec"]
+    assert {f.name: f.read_bytes() for f in path.iterdir()} == before
 
 
 def test_frames_out_of_range_raise(tmp_path):

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import builtins
+import errno
+
 import cv2
 import numpy as np
 import pytest
 
+import ttczoo.data.video as video_module
 from tests.data.helpers import stamps, write_images, write_labels, write_video
-from ttczoo.data.recordings import Recording
+from ttczoo.data.recordings import Recording, RecordingWriteError
 from ttczoo.data.video import (
     VideoDecodeError,
     find_video_sources,
@@ -104,7 +108,8 @@ def test_a_truncated_avi_names_the_file_and_frame_and_can_keep_its_prefix(tmp_pa
     with pytest.raises(VideoDecodeError, match=r"cut.avi: decoding stopped at frame \d+") as info:
         ingest_video(video, store_size=16)
     assert "of the 40 the container declares" in str(info.value)
-    assert not [p for p in _cache_files() if p.is_file()], "no spool or recording left"
+    assert "allow_truncated" in info.value.hint
+    assert not _cache_files(), "no spool, recording or empty folder left"
     with pytest.warns(UserWarning, match=r"cut.avi: decoding stopped at frame \d+"):
         path = ingest_video(video, store_size=16, allow_truncated=True)
     kept = stamps(path)
@@ -162,3 +167,66 @@ def test_a_relative_folder_keeps_its_name_and_never_replaces_the_cache(
     out = ingest_video(source, fps=10, store_size=8, root=cache)
     assert Recording(out).name == "seq" and out.parent.parent == cache
     assert (cache / "keep.txt").read_text() == "another recording's data"
+
+
+def test_every_source_is_checked_before_the_first_is_decoded(tmp_path):
+    write_video(tmp_path / "a.avi", 20, fps=10.0)
+    (tmp_path / "b.mp4").write_text("not a video")
+    with pytest.raises(VideoDecodeError, match=r"b\.mp4: OpenCV cannot open it") as info:
+        ingest_videos(tmp_path, store_size=16)
+    assert "re-encode" in info.value.hint
+    assert not _cache_files(), "a.avi was not decoded before b.mp4 was found broken"
+
+
+def test_what_a_killed_ingestion_left_is_removed_by_the_next(tmp_path):
+    from ttczoo.cache import ttczoo_home
+
+    cache = ttczoo_home() / "videos"
+    (cache / "0123456789abcdef" / "walk.partial-0badf00d").mkdir(parents=True)
+    (cache / "fedcba9876543210").mkdir()
+    (cache / ".spool-0badf00d.u8").write_bytes(b"frames")
+    path = ingest_video(write_video(tmp_path / "v.avi", 10, fps=10.0), store_size=16)
+    assert list(cache.iterdir()) == [path.parent] and list(path.parent.iterdir()) == [path]
+
+
+class _FullDisk:
+    """A file whose writes fail as on a full disk."""
+
+    def __init__(self, file) -> None:
+        self.file = file
+
+    def write(self, data) -> int:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.file.close()
+
+
+def test_a_full_disk_while_decoding_names_the_video_and_leaves_nothing(tmp_path, monkeypatch):
+    video = write_video(tmp_path / "v.avi", 10, fps=10.0)
+
+    def opener(path, mode="r", *args, **kwargs):
+        file = builtins.open(path, mode, *args, **kwargs)
+        return _FullDisk(file) if ".spool-" in str(path) else file
+
+    monkeypatch.setattr(video_module, "open", opener, raising=False)
+    match = r"v\.avi: writing its decoded frames to .*\.spool-.* failed: No space left on device"
+    with pytest.raises(RecordingWriteError, match=match) as info:
+        ingest_video(video, store_size=16)
+    assert info.value.errno == errno.ENOSPC
+    assert not _cache_files()
+
+
+def test_a_full_disk_while_writing_the_recording_leaves_no_folder(tmp_path, monkeypatch):
+    import ttczoo.data.recordings as recordings
+
+    def full_disk(*args):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(recordings, "_write_labels", full_disk)
+    with pytest.raises(RecordingWriteError, match=r"v: writing labels\.csv failed: No space"):
+        ingest_video(write_video(tmp_path / "v.avi", 10, fps=10.0), store_size=16)
+    assert not _cache_files(), "no spool, no temporary recording, no empty key folder"

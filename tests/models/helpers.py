@@ -153,3 +153,52 @@ def write_keras_h5(
             for name, value in weights.items():
                 group[f"{name}:0"] = np.asarray(value, dtype=dtype)
     return path
+
+
+# --- a pickle that runs code (what weights_only and safetensors keep out) --------------------
+
+
+class RunsCode:
+    """Unpickling this creates ``marker``: any code could run there instead."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (exec, (f"open({self.marker!r}, 'w').close()",))
+
+
+def malicious_file(
+    path: Path, marker: Path, *, checkpoint: bool = False, zipfile: bool = True
+) -> Path:
+    """A ``torch.save`` file of real tensors that creates ``marker`` when fully unpickled: a
+    state dict (``.pt``), or (``checkpoint``) a Lightning checkpoint's layout (``.ckpt``); in
+    torch's zip format, or (not ``zipfile``) its legacy one."""
+    payload = RunsCode(marker)
+    state = {"w": torch.zeros(2)}
+    content = (
+        {"state_dict": state, "hyper_parameters": {"backbone": "resnet8"}, "loops": payload}
+        if checkpoint
+        else {**state, "extra": payload}
+    )
+    torch.save(content, path, _use_new_zipfile_serialization=zipfile)
+    return path
+
+
+def assert_payload_runs(tmp_path: Path, **kwargs) -> None:
+    """The file :func:`malicious_file` writes does run code when unpickled unsafely (so a test
+    that finds no marker has shown the refusal, not a dud payload)."""
+    marker = tmp_path / "live.marker"
+    path = malicious_file(tmp_path / "live.pt", marker, **kwargs)
+    torch.load(path, weights_only=False)
+    assert marker.exists()
+    marker.unlink()
+    path.unlink()
+
+
+def full_disk(tensors, filename, metadata=None) -> None:
+    """``safetensors.torch.save_file`` on a full disk: a few bytes written, then ENOSPC."""
+    import errno
+
+    Path(filename).write_bytes(b"the first bytes of the weights")
+    raise OSError(errno.ENOSPC, "No space left on device")

@@ -203,6 +203,43 @@ def test_train_step_backward() -> None:
     assert all(p.grad is not None for p in net.parameters())
 
 
+# --- one prediction rule: seconds in [0, horizon_s], predict_seconds in eval mode ------------
+
+
+def test_seconds_are_clamped_to_zero_and_the_horizon() -> None:
+    """The rule the Lightning module scores with and predict and stream write."""
+    from ttczoo.models.forecast import seconds_in_horizon
+
+    net = tiny(target_mean=2.0, horizon_s=5.0)
+    prediction = torch.tensor([[-3.0], [-2.0], [1.5], [3.0], [9.0]])  # centred seconds
+    torch.testing.assert_close(net.seconds(prediction), torch.tensor([0.0, 0.0, 3.5, 5.0, 5.0]))
+    torch.testing.assert_close(
+        net.seconds(prediction), seconds_in_horizon(net.head, prediction, 2.0, 5.0)
+    )
+    assert tiny().horizon_s == 6.0  # the task's, by default
+    with pytest.raises(ValueError, match="horizon_s must be > 0 seconds, got 0"):
+        small = tiny()
+        TTCNet(small.backbone, small.fuser, small.head, num_frames=3, horizon_s=0)
+
+
+def test_predict_seconds_is_the_same_on_every_call_whatever_the_nets_mode() -> None:
+    """A net fresh from create_model is in training mode: BatchNorm would use and update the
+    batch's statistics (and dropout drop), so each call would answer differently."""
+    net = tiny(head_args={"hidden_features": 16, "dropout": 0.5}, target_mean=3.0)
+    net.fuser.eval()  # a part the user froze keeps its own mode
+    assert net.training and net.backbone.training and net.head.training
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    clip = uint8_clip(4, 3, 3, 32, 32)
+    first, second = net.predict_seconds(clip), net.predict_seconds(clip)
+    assert torch.equal(first, second) and not first.requires_grad
+    assert_states_equal(net.state_dict(), before)  # no running statistic moved
+    assert all(m.training for m in [*net.backbone.modules(), *net.head.modules()])
+    assert net.training and not any(m.training for m in net.fuser.modules())
+    with torch.no_grad():
+        torch.testing.assert_close(first, net.eval().seconds(net(clip)), rtol=0, atol=0)
+    assert ((first > 0) & (first < net.horizon_s)).all()  # inside: the clamp hides nothing
+
+
 # --- TTCNet.load_weights ---------------------------------------------------------------------
 
 

@@ -9,16 +9,18 @@ import pytest
 import torch
 from torch import nn
 
-from tests.models.helpers import write_keras_h5
+from tests.models.helpers import assert_payload_runs, full_disk, malicious_file, write_keras_h5
 from ttczoo.models.weights import (
     WEIGHT_SOURCES,
     LoadReport,
+    UnsafeFileError,
     WeightLayout,
     check_state,
     load_weights,
     read_weights,
     resolve_weights,
     unwrap_state_dict,
+    write_weights,
 )
 
 STATE = {"a.weight": torch.arange(3.0), "b.bias": torch.ones(2)}
@@ -113,6 +115,40 @@ def test_read_weights_refuses_a_pickle_named_safetensors(tmp_path: Path) -> None
     path.write_bytes(b"not a weights file at all")
     with pytest.raises(ValueError, match="w.safetensors is named .safetensors but is not"):
         read_weights(path)
+
+
+@pytest.mark.parametrize("zipfile", [True, False], ids=["zip", "legacy"])
+def test_a_pickle_that_would_run_code_is_refused_and_nothing_runs(tmp_path, zipfile) -> None:
+    assert_payload_runs(tmp_path)
+    marker = tmp_path / "ran.marker"
+    evil = malicious_file(tmp_path / "evil.pt", marker, zipfile=zipfile)
+    message = r"evil.pt: refused: it holds a Python object \(exec\) that would run code if it"
+    with pytest.raises(UnsafeFileError, match=message):
+        read_weights(evil)
+    with pytest.raises(UnsafeFileError, match=message):
+        load_weights(small_module(), evil)  # as pretrained= and init_weights read files
+    assert not marker.exists()
+
+
+def test_write_weights_leaves_no_half_file_on_a_full_disk(tmp_path, monkeypatch) -> None:
+    import errno
+
+    import safetensors.torch
+
+    path = write_weights(STATE, tmp_path / "w.safetensors")
+    good = path.read_bytes()
+
+    monkeypatch.setattr(safetensors.torch, "save_file", full_disk)
+    with pytest.raises(OSError, match=r"writing weights .*w.safetensors failed: No space left on "
+                       r"device; the previous file is unchanged") as err:  # fmt: skip
+        write_weights({"a.weight": torch.zeros(3)}, path)
+    assert err.value.errno == errno.ENOSPC
+    assert path.read_bytes() == good and sorted(tmp_path.iterdir()) == [path]  # no temp file
+    with pytest.raises(OSError, match="new.safetensors failed: .*; nothing was written"):
+        write_weights(STATE, tmp_path / "new.safetensors")
+    assert sorted(tmp_path.iterdir()) == [path]
+    pt = write_weights(STATE, tmp_path / "w.pt")  # any other suffix: a torch state dict
+    assert read_weights(pt).keys() == STATE.keys() and pt.read_bytes()[:2] == b"PK"
 
 
 def test_read_weights_goes_by_the_content_not_the_name(tmp_path: Path) -> None:

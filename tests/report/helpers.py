@@ -57,17 +57,23 @@ def write_run(
     horizon_s: float = 6.0,
     edges=EDGES,
     predictions: bool = True,
+    architecture: dict | None | str = "default",
+    checkpoint: str | None = None,
+    data_id: str | None = None,
 ) -> Path:
-    """A run folder: test_metrics.json (+ test_predictions.csv) for predictions true + error_s."""
+    """A run folder: test_metrics.json (+ test_predictions.csv) for predictions true + error_s
+    (no "data_id" unless given, as from writers before it)."""
     folder.mkdir(parents=True, exist_ok=True)
     recs, ends, true = windows(num_frames)
     if method == "constant":  # the baseline itself: its model block is its constant block
         error_s = constant_s - true
     pred = true + np.broadcast_to(np.asarray(error_s, dtype=np.float64), true.shape)
+    if architecture == "default":
+        architecture = None if method == "constant" else {"backbone": "resnet8"}
     doc = {
         "format": "ttczoo.test_metrics/1",
         "method": f"{method}, {num_frames} frames" if method != "constant" else method,
-        "architecture": None if method == "constant" else {"backbone": "resnet8"},
+        "architecture": architecture,
         "num_frames": num_frames,
         "seed": seed,
         "data": data,
@@ -76,8 +82,9 @@ def write_run(
         "bucket_edges": list(edges),
         "model": metrics(pred, true, edges),
         "constant": metrics(np.full_like(true, constant_s), true, edges),
-        "checkpoint": None,
+        "checkpoint": checkpoint,
         "predictions": "test_predictions.csv" if predictions else None,
+        **({} if data_id is None else {"data_id": data_id}),
     }
     (folder / "test_metrics.json").write_text(json.dumps(doc, indent=2))
     if predictions:

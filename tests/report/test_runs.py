@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 
 from tests.report.helpers import DATA, windows, write_run, write_sweep
 from ttczoo.report.runs import (
+    check_out_dir,
     default_label,
     load_runs,
     parse_input,
@@ -107,11 +109,57 @@ def test_runs_must_share_data_horizon_and_buckets(tmp_path):
         load_runs([a, c], allow_mixed_data=True)
 
 
-def test_two_runs_with_one_label_frames_and_seed_are_an_error(tmp_path):
-    a, b = write_run(tmp_path / "a"), write_run(tmp_path / "b")
-    with pytest.raises(ValueError, match="both 'resnet8.*6 frames, seed 0: give them labels"):
-        load_runs([a, b])
-    assert len(load_runs([a, f"second={b}"])[0]) == 2
+def test_data_id_is_the_identity_when_every_run_has_one(tmp_path):
+    """The same data at another path (data differs, data_id not) is comparable; other split
+    settings (data the same, data_id not) are not; without a data_id on every run, data is."""
+    a = write_run(tmp_path / "a", method="a", data="recs at /abs/recs", data_id="0123456789ab")
+    b = write_run(tmp_path / "b", method="b", data="recs at ../recs", data_id="0123456789ab")
+    runs, notes = load_runs([a, b])
+    assert len(runs) == 2 and notes == []
+    c = write_run(tmp_path / "c", method="c", data="recs at /abs/recs", data_id="ba9876543210")
+    with pytest.raises(
+        ValueError,
+        match=r"runs .*a and .*c differ in data_id: '0123456789ab' vs 'ba9876543210' \(data "
+        r"'recs at /abs/recs' vs 'recs at /abs/recs'\) \(--allow_mixed_data",
+    ):
+        load_runs([a, c])
+    old = write_run(tmp_path / "old", method="old", data="recs at /abs/recs")  # no data_id
+    assert len(load_runs([a, old])[0]) == 2
+    with pytest.raises(ValueError, match=r"differ in data: 'recs at /abs/recs' vs 'recs at \.\."):
+        load_runs([old, b])
+
+
+def test_a_run_or_sweep_folder_holding_a_runs_json_is_read_as_the_run_or_sweep(tmp_path):
+    other = write_run(tmp_path / "other", method="other")
+    summary = summary_json(load_runs([other])[0])
+    sweep = write_sweep(tmp_path / "s", frames=(2,), seeds=(0,))
+    (sweep / "runs.json").write_text(summary)  # a report written into the sweep's folder
+    run = write_run(tmp_path / "r", method="mine")
+    (run / "runs.json").write_text(summary)
+    assert [r.method for r in load_runs([sweep])[0]] == ["resnet8+concat+regression, 2 frames"]
+    assert [r.method for r in load_runs([run])[0]] == ["mine, 6 frames"]
+    report = tmp_path / "report"
+    report.mkdir()
+    (report / "runs.json").write_text(summary)
+    assert [r.method for r in load_runs([report])[0]] == ["other, 6 frames"]
+
+
+def test_an_out_dir_that_is_an_input_or_inside_a_run_or_sweep_input_is_refused(tmp_path):
+    sweep = write_sweep(tmp_path / "s", frames=(2,), seeds=(0,))
+    run = write_run(tmp_path / "runs" / "r", method="mine")
+    for inputs, out, message in [
+        ([f"A={sweep}"], sweep, f"--out {sweep} is the sweep folder {sweep} given as input"),
+        ([sweep], sweep / "report", "is inside the sweep folder"),
+        ([run / "test_metrics.json"], run / "rep", f"is inside the run folder {run} given"),
+        ([tmp_path / "runs"], tmp_path / "runs", f"is the input {tmp_path / 'runs'}; choose"),
+    ]:
+        with pytest.raises(ValueError, match=re.escape(message)):
+            check_out_dir([str(i) for i in inputs], out)
+    check_out_dir([str(tmp_path / "runs")], tmp_path / "runs" / "report")  # a folder of runs
+    (tmp_path / "rep").mkdir()
+    (tmp_path / "rep" / "runs.json").write_text("{}")
+    check_out_dir([str(tmp_path / "rep")], tmp_path / "rep")  # a summary: re-rendered in place
+    check_out_dir([str(tmp_path / "rep" / "runs.json")], tmp_path / "rep")
 
 
 def test_bad_files_are_named(tmp_path):
@@ -134,11 +182,14 @@ def test_bad_files_are_named(tmp_path):
 
 def test_a_summary_round_trips_every_field_but_the_predictions(tmp_path):
     write_sweep(tmp_path / "s", frames=(2, 3), seeds=(0,))
-    write_run(tmp_path / "s2" / "cv", method="cv-box", seed=None, error_s=np.nan)  # NaN MAE
+    write_run(tmp_path / "s2" / "cv", method="cv-box", seed=None, error_s=np.nan,  # NaN MAE
+              checkpoint="ckpts/best.ckpt", data_id="abcdefabcdef")  # fmt: skip
     runs, _ = load_runs([tmp_path / "s", tmp_path / "s2"])
     (tmp_path / "runs.json").write_text(summary_json(runs))
     back = read_summary(tmp_path / "runs.json")
     assert [r.predictions for r in back] == [None] * 3
+    assert back[0].data_id is None and back[0].checkpoint is None
+    assert (back[2].data_id, back[2].checkpoint) == ("abcdefabcdef", "ckpts/best.ckpt")
     for a, b in zip(runs, back):
         assert a.to_json() == b.to_json()
     assert np.isnan(back[2].model["mae"])

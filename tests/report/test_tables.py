@@ -4,14 +4,17 @@ from __future__ import annotations
 
 import csv
 import io
+import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from matplotlib.patches import Rectangle
 
 from tests.report.helpers import windows, write_run, write_sweep
-from ttczoo.report import render, write_report
+from ttczoo.report import figures, render, write_report
 from ttczoo.report.runs import load_runs
-from ttczoo.report.tables import build_tables
+from ttczoo.report.tables import build_tables, group_rows
 
 
 def _shift(num_frames: int, seed: int) -> float:
@@ -97,7 +100,94 @@ def test_rendering_the_summary_gives_the_same_bytes(folders, tmp_path):
     assert again == tables and list(again) == ["table_i", "table_ii", "table_iii"]
     for name, text in tables.items():
         assert (tmp_path / "out" / f"{name}.md").read_text() == text
-    assert str(tmp_path) not in "".join(tables.values())  # no absolute paths in the tables
+
+
+def test_captions_give_the_data_verbatim_and_nothing_of_the_run_folders(tmp_path):
+    """The data's own description is the caption's (the writer keeps paths out of it); the
+    folders the runs lie in are not in the tables."""
+    data = "/abs/path/recs: 6 recordings x 4 s, 16 px"
+    folders = [tmp_path / "kept_apart" / f"run_folder_{i}" for i in (2, 3)]
+    for folder, frames in zip(folders, (2, 3)):
+        write_run(folder, num_frames=frames, data=data, data_id="0123456789ab")
+    tables = render(folders)
+    for text in tables.values():
+        assert f"test split of {data}, " in text.splitlines()[0]
+    markdown = "".join(tables.values())
+    for part in (str(tmp_path), "kept_apart", "run_folder_"):
+        assert part not in markdown
+
+
+def test_one_data_at_two_paths_is_one_caption_entry(tmp_path):
+    a = write_run(tmp_path / "a", method="a", data="recs at /abs/recs", data_id="0123456789ab")
+    b = write_run(tmp_path / "b", method="b", data="recs at ../recs", data_id="0123456789ab")
+    caption = render([a, b])["table_ii"].splitlines()[0]
+    assert "test split of recs at /abs/recs, " in caption and "../recs" not in caption
+
+
+@pytest.mark.parametrize(
+    ("second", "message"),
+    [
+        (
+            {
+                "seed": 1,
+                "architecture": {"backbone": "resnet8", "backbone_args": {"in_channels": 1}},
+            },
+            r"are both 'resnet8\+concat\+regression' but their architectures differ "
+            r"\(backbone_args: None vs \{'in_channels': 1\}\): give them labels",
+        ),
+        (  # a Table I series too: one architecture but for the frames
+            {"num_frames": 3, "architecture": {"backbone": "resnet18", "num_frames": 3}},
+            r"architectures differ \(backbone: 'resnet8' vs 'resnet18'\)",
+        ),
+        ({"seed": 1, "architecture": None}, r"architectures differ \(one has none \(a baseline"),
+        (
+            {"seed": 1, "checkpoint": "runs/x/best.ckpt"},
+            r"both test runs/x/best.ckpt: one model tested twice is not two seeds; give them",
+        ),
+        ({"seed": None}, r"6 frames, with seeds 0 and None: not two seeds of one model; give"),
+        ({"seed": 0}, r"6 frames, with seeds 0 and 0: not two seeds of one model; give them"),
+    ],
+)
+def test_runs_that_are_not_seeds_of_one_model_are_not_averaged(tmp_path, second, message):
+    a = write_run(tmp_path / "a", checkpoint="runs/x/best.ckpt")
+    b = write_run(tmp_path / "b", **{"checkpoint": "runs/y/best.ckpt", **second})
+    with pytest.raises(ValueError, match=rf"^runs {a} and {b} .*{message}"):
+        render([a, b])
+    assert len(render([a, f"other={b}"])["table_ii"].splitlines()) == 2 + 2 + 3  # labelled apart
+
+
+def test_seeds_of_one_model_and_a_series_over_frames_are_grouped(tmp_path):
+    arch = {"backbone": "resnet8", "backbone_args": {"in_channels": 1}}
+    runs = [
+        write_run(tmp_path / f"s{seed}_{frames}", num_frames=frames, seed=seed,
+                  architecture={**arch, "num_frames": frames}, checkpoint=f"{seed}_{frames}.ckpt")
+        for seed in (0, 1) for frames in (2, 3)
+    ]  # fmt: skip
+    table = render(runs)["table_i"]
+    assert table.count("(2 seeds)") == 2
+
+
+def test_the_bootstrap_caption_says_the_seeds_spread_is_not_in_it(folders, tmp_path):
+    write_report(folders, tmp_path / "out", draws=20)
+    caption = (tmp_path / "out" / "bootstrap.md").read_text().splitlines()[0]
+    assert "resamples test recordings only: the spread between seeds is not in these " in caption
+    assert "(see the ± over seeds in Tables I and II)" in caption
+
+
+def test_an_empty_bucket_has_no_bar_but_n_0(folders, tmp_path, monkeypatch):
+    """Not a 0 s bar, as if perfect."""
+    drawn = []
+    monkeypatch.setattr(figures, "_save", lambda fig, path: drawn.append(fig))
+    rows = group_rows(load_runs(folders)[0])
+    metrics = {**rows[1].metrics, "mae_5-6": math.nan, "count_5-6": 0.0}
+    rows[1] = replace(rows[1], metrics=metrics)
+    figures.plot_buckets(rows, tmp_path / "b.png")
+    (ax,) = drawn[0].axes
+    bars = [p for p in ax.patches if isinstance(p, Rectangle)]
+    assert len(bars) == len(rows) * 6 - 1
+    assert all(b.get_height() > 0 for b in bars)
+    (mark,) = [t for t in ax.texts if t.get_text() == "n=0"]
+    assert 5 - 0.4 < mark.get_position()[0] < 5 + 0.4  # in the 5-6 s bucket
 
 
 def test_the_bootstrap_uses_the_seed_mean_error_per_window(folders, tmp_path):

@@ -8,6 +8,7 @@ import functools
 import json
 import math
 import os
+import re
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -387,3 +388,20 @@ if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:
         out = write_safetensors_bytes(format1_state(), Path(tmp) / "w.safetensors")
         print(sha256_file(out), out.stat().st_size)
+
+
+def cli_error(capsys, argv: list[str], *, code: int = 1, says: str | None = None) -> str:
+    """Run ``python -m ttczoo ARGV`` in-process; it must fail with exit status ``code`` and one
+    ``error:`` message (matching the regular expression ``says``, at a line start), no
+    traceback. Returns what it wrote to stderr."""
+    from ttczoo.cli import main
+
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    err, status = capsys.readouterr().err, exit_info.value.code
+    if isinstance(status, str):  # SystemExit("message"): Python prints it and exits with 1
+        err, status = err + status + "\n", 1
+    assert status == code, err
+    assert err.count("error:") == 1 and "Traceback" not in err, err
+    assert says is None or re.search(says, err, re.MULTILINE), err
+    return err

@@ -15,6 +15,7 @@ import torch
 import yaml
 
 import ttczoo.zoo
+from tests.models.helpers import assert_payload_runs, malicious_file
 from tests.zoo.helpers import (
     REPO_ZOO,
     TINY_ARCH,
@@ -409,6 +410,21 @@ def test_pickled_file_is_refused_unopened(zoo, monkeypatch, zipfile) -> None:
     assert message.startswith("zoo entry 'x.tiny': ")
     assert f"{weights} is not a safetensors file" in message
     assert "zoo files are never unpickled" in message and "zoo add" in message
+
+
+def test_a_zoo_file_that_would_run_code_is_refused_and_nothing_runs(zoo, tmp_path) -> None:
+    """A pickle whose hash the manifest states (a malicious publisher): refused by its bytes,
+    with nothing of it unpickled, by load and by ``zoo:NAME`` weights references alike."""
+    assert_payload_runs(tmp_path)
+    marker = tmp_path / "ran.marker"
+    data, _ = write_tiny_entry(zoo, "x.tiny")
+    weights = malicious_file(zoo / "x.tiny.safetensors", marker)
+    data["file"].update(sha256=sha256_file(weights), size=weights.stat().st_size)
+    write_manifest(data, zoo / "x.tiny.yaml")
+    for use in (lambda: ttczoo.zoo.load("x.tiny"), lambda: tiny_net().load_weights("zoo:x.tiny")):
+        with pytest.raises(ZooError, match=f"{weights} is not a safetensors file; zoo files are "):
+            use()
+    assert not marker.exists()
 
 
 def test_load_state_reads_safetensors_only(tmp_path, monkeypatch) -> None:

@@ -21,8 +21,6 @@ holds one variable in memory at a time and a v7.3 file one frame. ``ground_truth
 
 from __future__ import annotations
 
-import glob
-import shutil
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -34,8 +32,15 @@ from tqdm.auto import tqdm
 from ttczoo.annotate.boxes import Corrections, filter_boxes, read_box_dir
 from ttczoo.annotate.detectors import PersonDetector
 from ttczoo.data.calibration import Calibration
+from ttczoo.data.errors import DataError
 from ttczoo.data.mat import RawRecording
-from ttczoo.data.recordings import RecordingWriter, is_complete_recording
+from ttczoo.data.partial import exclusive, sigterm_as_exit
+from ttczoo.data.recordings import (
+    RecordingWriteError,
+    RecordingWriter,
+    is_complete_recording,
+    remove_partial_recordings,
+)
 from ttczoo.task import FPS, NEAR_COLLISION_M
 
 __all__ = [
@@ -52,8 +57,8 @@ __all__ = [
 #: A person closer than this (horizontally, metres) makes a frame positive.
 
 
-class AnnotationError(RuntimeError):
-    """Annotating one recording failed; the message names it."""
+class AnnotationError(DataError):
+    """Annotating one recording failed; the message names it (and the hint of the cause)."""
 
 
 #: How a box's distance is read from the LIDAR points inside it (``box_distances(rule=...)``).
@@ -316,10 +321,12 @@ def annotate_folder(
 
     Recording ``NAME.mat`` becomes ``out_dir/NAME``; its boxes come from ``boxes_dir/NAME/``
     (for a single file, ``boxes_dir`` itself may hold its box files) or from ``detector``.
-    Resumable: a finished ``out_dir/NAME`` is skipped; a half-written one (a stale temporary
-    folder, a folder lacking ``meta.json``) is redone. A failure stops the run with an
-    :class:`AnnotationError` naming the recording; finished recordings stay as they are. Don't
-    run two annotations into the same ``out_dir`` at once.
+    Resumable: a finished ``out_dir/NAME`` is skipped; a half-written one (a folder lacking
+    ``meta.json``) is redone, and the temporary folders of killed runs are removed. A failure
+    stops the run with an :class:`AnnotationError` naming the recording (a failed write, such
+    as a full disk, with a :class:`~ttczoo.data.recordings.RecordingWriteError`); finished
+    recordings stay as they are, and Ctrl-C or SIGTERM leave no temporary folder. One
+    annotation at a time writes into ``out_dir`` (a second waits for its lock).
 
     Args:
         src_dir: Folder of raw ``.mat`` recordings, or one ``.mat`` file.
@@ -363,11 +370,38 @@ def annotate_folder(
                 "'recordings: {name: {frames: ...}}' section"
             )
     out_dir.mkdir(parents=True, exist_ok=True)
+    with exclusive(out_dir), sigterm_as_exit():
+        remove_partial_recordings(out_dir)  # left by a killed run: we hold the folder's lock
+        return _annotate_each(
+            mats,
+            out_dir,
+            calib=calib,
+            boxes_dir=boxes_dir,
+            box_pattern=box_pattern,
+            box_first_index=box_first_index,
+            detector=detector,
+            corrections=corrections,
+            progress=progress,
+            **kwargs,
+        )
+
+
+def _annotate_each(
+    mats: list[Path],
+    out_dir: Path,
+    *,
+    calib: Calibration,
+    boxes_dir: str | Path | None,
+    box_pattern: str,
+    box_first_index: int | None,
+    detector: PersonDetector | None,
+    corrections: Corrections | None,
+    progress: bool,
+    **kwargs,
+) -> list[Path]:
     done: list[Path] = []
     for mat in tqdm(mats, desc="annotate", unit="rec", disable=not progress):
         target = out_dir / mat.stem
-        for stale in out_dir.glob(f"{glob.escape(mat.stem)}.partial-*"):  # left by a killed run
-            shutil.rmtree(stale, ignore_errors=True)
         if is_complete_recording(target):
             done.append(target)
             continue
@@ -390,7 +424,10 @@ def annotate_folder(
                 progress=progress,
                 **kwargs,
             )
+        except RecordingWriteError:
+            raise  # a full disk, not the recording: the message names what was being written
         except Exception as e:
-            raise AnnotationError(f"annotating {mat.name} failed: {e}") from e
+            hint = getattr(e, "hint", None)
+            raise AnnotationError(f"annotating {mat.name} failed: {e}", hint=hint) from e
         done.append(target)
     return done

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ttczoo.data.errors import DataError
 from ttczoo.data.mapping_file import read_mapping_file
 
 __all__ = [
@@ -45,7 +46,7 @@ _LAST_INT = re.compile(r"(\d+)(?!.*\d)")
 _REMOVE_IOU = 0.5
 
 
-class BoxFileError(ValueError):
+class BoxFileError(DataError):
     """A box file, box folder or corrections file is malformed."""
 
 

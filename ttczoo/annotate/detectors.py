@@ -20,6 +20,8 @@ from typing import Protocol, runtime_checkable
 import cv2
 import numpy as np
 
+from ttczoo.data.errors import DataError
+
 __all__ = [
     "DETECTORS",
     "FasterRCNNDetector",
@@ -188,7 +190,7 @@ class FasterRCNNDetector:
         try:
             state = torch.load(weights, map_location="cpu", weights_only=True)
         except Exception as e:  # not a torch file, or a pickle beyond plain tensors
-            raise ValueError(
+            raise DataError(
                 f"{weights}: not a {_FRCNN_ARCHS[arch]} state dict that loads without "
                 f"unpickling code ({type(e).__name__}: {str(e).splitlines()[0][:200]})"
             ) from None
@@ -196,13 +198,13 @@ class FasterRCNNDetector:
             if isinstance(state, dict) and isinstance(state.get(key), dict):
                 state = state[key]
         if not isinstance(state, dict):
-            raise ValueError(
+            raise DataError(
                 f"{weights}: holds a {type(state).__name__}, not a {_FRCNN_ARCHS[arch]} state dict"
             )
         try:
             model.load_state_dict(state)
         except RuntimeError as e:
-            raise ValueError(
+            raise DataError(
                 f"{weights}: not a {_FRCNN_ARCHS[arch]} state dict with {num_classes} classes "
                 f"({str(e).splitlines()[0]}...)"
             ) from None

@@ -26,7 +26,7 @@ from ttczoo.baselines.tracks import detections, distance_from_height, series, tr
 from ttczoo.data.recordings import Recording, RecordingError
 from ttczoo.metrics import HorizonMAE, whole_second_edges
 
-__all__ = ["METHODS", "BaselineOptions", "evaluate", "evaluate_detection", "forecasts"]
+__all__ = ["METHODS", "BaselineOptions", "evaluate", "evaluate_detection", "forecasts", "score"]
 
 
 @dataclass(frozen=True)
@@ -170,10 +170,13 @@ def evaluate(
 ) -> dict[str, dict[str, float]]:
     """:class:`~ttczoo.metrics.HorizonMAE` results of each method on ``split``'s windows."""
     edges = edges or whole_second_edges(datamodule.horizon_s)
-    results = {}
-    for method in methods:
-        predicted, target = forecasts(datamodule, method, split, options)
-        metric = HorizonMAE(edges)
-        metric.update(torch.from_numpy(predicted), torch.from_numpy(target))
-        results[method] = metric.compute()
-    return results
+    return {
+        method: score(*forecasts(datamodule, method, split, options), edges) for method in methods
+    }
+
+
+def score(predicted: np.ndarray, target: np.ndarray, edges: Sequence[float]) -> dict[str, float]:
+    """:class:`~ttczoo.metrics.HorizonMAE` results of forecasts ``(W,)`` against targets."""
+    metric = HorizonMAE(edges)
+    metric.update(torch.from_numpy(np.asarray(predicted)), torch.from_numpy(np.asarray(target)))
+    return metric.compute()

@@ -5,17 +5,26 @@
 SRC is one ``.mat`` file or a folder of them; ``NAME.mat`` becomes ``DIR/NAME``. With
 ``--boxes DIR``, ``DIR/NAME/`` holds NAME's box files, one per image, numbered by the last integer
 in the file name (for a single ``.mat``, DIR may hold the files directly). Rerunning skips
-finished recordings, so an interrupted run resumes.
+finished recordings, so an interrupted run resumes (and removes what a killed run left).
+
+Bad input ends as one message with a hint: bad options exit 2, before anything is read; a
+missing or broken ``.mat``, box file, calibration or corrections file, and a failed write (a
+full disk), exit 1, naming the file (and frame or line).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 from typing import Literal
 
 from jsonargparse import CLI
 
+from ttczoo.cli.data_errors import data_errors, one_line
+from ttczoo.cli.errors import USAGE, UserError
 from ttczoo.task import FPS, NEAR_COLLISION_M
+
+PROG = "python -m ttczoo annotate"
 
 __all__ = ["annotate", "main"]
 
@@ -74,47 +83,57 @@ def annotate(
     from ttczoo.annotate.boxes import Corrections
     from ttczoo.annotate.detectors import make_detector
     from ttczoo.data.calibration import load_calibration
+    from ttczoo.data.errors import DataError
+
+    def usage(message: str) -> UserError:
+        return UserError(message, hint=f"see {PROG} --help", code=USAGE)
 
     if (boxes is None) == (detector is None):
-        raise ValueError("give --boxes DIR or --detector hog|frcnn (one of them)")
+        raise usage("give --boxes DIR or --detector hog|frcnn (one of them)")
     if image_size < 0:
-        raise ValueError("--image_size must be positive (0 keeps the native size)")
+        raise usage("--image_size must be positive (0 keeps the native size)")
     if hog_upscale is not None and detector != "hog":
-        raise ValueError("--hog_upscale needs --detector hog")
+        raise usage("--hog_upscale needs --detector hog")
     if isinstance(hog_upscale, float) and not 0 < hog_upscale < float("inf"):
-        raise ValueError(f"--hog_upscale must be a number > 0 or 'auto', got {hog_upscale}")
-    calibration = load_calibration(calib)
-    person_detector = None
-    if detector == "hog" and hog_upscale is not None:
-        # "auto": upscale None, the detector's own rule (frames at least 256 px tall).
-        person_detector = make_detector(
-            "hog", upscale=None if hog_upscale == "auto" else hog_upscale
+        raise usage(f"--hog_upscale must be a number > 0 or 'auto', got {hog_upscale}")
+    if detector == "frcnn" and not detector_weights:
+        raise usage("--detector frcnn needs --detector_weights FILE (nothing downloads)")
+    with data_errors(missing_hint="check the path"):
+        calibration = load_calibration(calib)
+        person_detector = None
+        if detector == "hog" and hog_upscale is not None:
+            # "auto": upscale None, the detector's own rule (frames at least 256 px tall).
+            person_detector = make_detector(
+                "hog", upscale=None if hog_upscale == "auto" else hog_upscale
+            )
+        elif detector == "hog":
+            person_detector = make_detector("hog")
+        elif detector == "frcnn":
+            try:
+                person_detector = make_detector(
+                    "frcnn", weights=detector_weights, arch=detector_arch, device=device
+                )
+            except DataError:
+                raise  # the weights file: data_errors names it
+            except ValueError as e:  # an architecture it does not know
+                raise usage(str(e)) from None
+        done = annotate_folder(
+            src,
+            out,
+            calib=calibration,
+            boxes_dir=boxes,
+            box_pattern=box_pattern,
+            box_first_index=box_first_index,
+            detector=person_detector,
+            corrections=Corrections.from_file(corrections) if corrections else None,
+            image_size=image_size or None,
+            fps=fps,
+            score_threshold=score_threshold,
+            nms_iou=nms,
+            threshold_m=threshold,
+            box_distance=box_distance,
+            progress=not no_progress,
         )
-    elif detector == "hog":
-        person_detector = make_detector("hog")
-    elif detector == "frcnn":
-        if not detector_weights:
-            raise ValueError("--detector frcnn needs --detector_weights FILE (nothing downloads)")
-        person_detector = make_detector(
-            "frcnn", weights=detector_weights, arch=detector_arch, device=device
-        )
-    done = annotate_folder(
-        src,
-        out,
-        calib=calibration,
-        boxes_dir=boxes,
-        box_pattern=box_pattern,
-        box_first_index=box_first_index,
-        detector=person_detector,
-        corrections=Corrections.from_file(corrections) if corrections else None,
-        image_size=image_size or None,
-        fps=fps,
-        score_threshold=score_threshold,
-        nms_iou=nms,
-        threshold_m=threshold,
-        box_distance=box_distance,
-        progress=not no_progress,
-    )
     print(f"{len(done)} recording(s) in {out}")
 
 
@@ -124,8 +143,8 @@ def main(argv: list[str] | None = None) -> None:
         CLI(
             annotate,
             args=sys.argv[1:] if argv is None else argv,
-            prog="python -m ttczoo annotate",
+            prog=PROG,
+            exit_on_error=False,
         )
-    except (OSError, ValueError, RuntimeError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        raise SystemExit(1) from None
+    except argparse.ArgumentError as e:  # jsonargparse's, as one line without the usage block
+        raise UserError(one_line(e), hint=f"see {PROG} --help", code=USAGE) from None

@@ -154,67 +154,50 @@ def entry_forecasts(name: str, data, split: str):
     dataset = ClipDataset(data.source.frames(), data.windows(split), cameras=("left",))
     loader = DataLoader(dataset, batch_size=data.batch_size, num_workers=data.num_workers)
     with torch.inference_mode():
-        out = [net.seconds(net(b["clip"])).clamp(0.0, data.horizon_s) for b in loader]
+        out = [net.predict_seconds(b["clip"]) for b in loader]  # in [0, horizon_s]
     return torch.cat(out)
 
 
-def score_entry(name: str, data, split: str, edges) -> dict[str, float]:
-    """HorizonMAE of zoo entry ``name`` on ``split``'s windows (left camera, no augmentation)."""
-    import torch
-
-    from ttczoo.metrics import HorizonMAE
-
-    metric = HorizonMAE(edges)
-    metric.update(entry_forecasts(name, data, split), torch.from_numpy(data.windows(split).ttc_s))
-    return metric.compute()
-
-
-def write_method_runs(out, data, results: dict, split: str, options, edges) -> list:
+def write_method_runs(out, data, forecasts: dict, results: dict, split: str, edges) -> list:
     """Each scored method (a baseline or a zoo entry) as a run folder ``out/<method>/`` holding
-    ``test_metrics.json`` and ``test_predictions.csv``; returns the JSON paths."""
+    ``test_metrics.json`` and ``test_predictions.csv`` (``forecasts``: method -> its seconds on
+    ``data.windows(split)``); returns the JSON paths."""
     from pathlib import Path
 
-    from ttczoo.baselines import METHODS, evaluate, forecasts
-    from ttczoo.results import METRICS_FORMAT, PREDICTIONS_FILE, write_run_results
+    from ttczoo.baselines import forecasts as baseline_forecasts
+    from ttczoo.baselines import score
+    from ttczoo.results import test_record, write_run_results
 
     windows = data.windows(split)
     names = data.recording_names()
-    constant = (
-        results.get("constant") or evaluate(data, ["constant"], split, options, edges)["constant"]
+    constant = results.get("constant") or score(
+        baseline_forecasts(data, "constant", split)[0], windows.ttc_s, edges
     )
     paths = []
-    for method, scored in results.items():
-        if method == "constant" or method in METHODS:
-            predicted, target = forecasts(data, method, split, options)
-        else:  # a zoo entry
-            predicted, target = entry_forecasts(method, data, split).numpy(), windows.ttc_s
-        record = {
-            "format": METRICS_FORMAT,
-            "method": method,
-            "architecture": None,
-            "num_frames": data.num_frames,
-            "seed": None,
-            "data": data.source.describe(),
-            "split": split,
-            "horizon_s": float(data.horizon_s),
-            "bucket_edges": [float(e) for e in edges],
-            "model": scored,
-            "constant": constant,
-            "checkpoint": None,
-            "predictions": PREDICTIONS_FILE,
-        }
+    for method, predicted in forecasts.items():
+        record = test_record(
+            data,
+            method=method,
+            architecture=None,
+            seed=None,
+            bucket_edges=edges,
+            model=results[method],
+            constant=constant,
+            checkpoint=None,
+            split=split,
+        )
         rows = zip(
             (names[r] for r in windows.recording.tolist()),
             windows.end_frame.tolist(),
             predicted.tolist(),
-            target.tolist(),
+            windows.ttc_s.tolist(),
         )
         paths.append(write_run_results(Path(out) / method, record, rows))
     return paths
 
 
 def main(argv: list[str] | None = None) -> None:
-    from ttczoo.baselines import METHODS, BaselineOptions, evaluate, evaluate_detection
+    from ttczoo.baselines import METHODS, BaselineOptions, evaluate_detection, forecasts, score
     from ttczoo.cli.data import datamodule_from_args
 
     own = argparse.ArgumentParser(prog="python -m ttczoo baseline", add_help=False)
@@ -258,21 +241,23 @@ def main(argv: list[str] | None = None) -> None:
     )
     edges = whole_second_edges(data.horizon_s)
     try:
-        results = evaluate(data, methods, args.split, options, edges)
+        predicted = {m: forecasts(data, m, args.split, options)[0] for m in methods}
     except ValueError as e:  # a source without boxes, a method that needs the world
         raise SystemExit(f"error: {e}") from None
     models = [m.strip() for m in args.models.split(",") if m.strip()]
     if models == ["benchmark"]:
         models = benchmark_entries(data)
     for name in models:
-        results[name] = score_entry(name, data, args.split, edges)
+        predicted[name] = entry_forecasts(name, data, args.split).numpy()
+    target = data.windows(args.split).ttc_s
+    results = {name: score(p, target, edges) for name, p in predicted.items()}
     print(
         f"baselines, {args.split} split of {data.source.describe()} "
         f"({data.num_frames} frames a window, MAE by horizon bucket of the true TTC, s)"
     )
     print(format_methods_table(results, edges))
     if args.out:
-        for path in write_method_runs(args.out, data, results, args.split, options, edges):
+        for path in write_method_runs(args.out, data, predicted, results, args.split, edges):
             print(f"written: {path}")
     if not args.detection:
         return

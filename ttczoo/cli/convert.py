@@ -13,8 +13,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import torch
-from jsonargparse import CLI
+from ttczoo.cli.arguments import run_cli
+from ttczoo.cli.errors import DATA, USAGE, UserError
+from ttczoo.models.weights import UnsafeFileError, describe_os_error, write_weights
 
 __all__ = ["main", "read_mean"]
 
@@ -27,16 +28,6 @@ def read_mean(path: str | Path) -> float:
     if info.mean is None:
         raise KeyError(f"{path}: no 'Mean' dataset")
     return info.mean
-
-
-def _save(state: dict[str, torch.Tensor], out: Path, metadata: dict[str, str]) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if out.suffix.lower() == ".safetensors":
-        from safetensors.torch import save_file
-
-        save_file({k: v.contiguous() for k, v in state.items()}, str(out), metadata=metadata)
-    else:
-        torch.save(state, out)
 
 
 def nearcollision(
@@ -59,10 +50,14 @@ def nearcollision(
     from ttczoo.convert.nearcollision import IMAGE_SIZE, load_nearcollision_file
 
     if (mean is None) == (mean_from is None):
-        raise ValueError("give --mean S or --mean_from WINDOWS.h5 (one of them)")
+        raise UserError(
+            "give --mean S or --mean_from WINDOWS.h5 (one of them)",
+            hint="the authors' code trains with --mean 2.98",
+            code=USAGE,
+        )
     mean = mean if mean is not None else read_mean(mean_from)
     net = load_nearcollision_file(file, mean=mean, num_frames=num_frames)
-    _save(net.state_dict(), out, {"source": Path(file).name})  # one key: a stable hash
+    write_weights(net.state_dict(), out, {"source": Path(file).name})  # one key: a stable hash
     print(
         f"{file} -> {out}: multi-stream VGG-16, {net.num_frames} frames, {IMAGE_SIZE} px, "
         f"target_mean {mean:g} s; use it with --config configs/paper/msvgg6.yaml "
@@ -80,19 +75,30 @@ def dronet(file: Path, *, out: Path) -> None:
     from ttczoo.convert.dronet import load_dronet_h5
 
     state = load_dronet_h5(file)
-    _save(state, Path(out), {"source": Path(file).name})
+    write_weights(state, Path(out), {"source": Path(file).name})
     print(f"{file} -> {out}: DroNet state dict ({len(state)} tensors)")
 
 
 def main(argv: list[str] | None = None) -> None:
     """Run ``convert`` with ``argv`` (the arguments after ``convert``)."""
+    prog = "python -m ttczoo convert"
     try:
-        CLI(
+        run_cli(
             {"nearcollision": nearcollision, "dronet": dronet},
-            args=sys.argv[1:] if argv is None else argv,
-            prog="python -m ttczoo convert",
+            sys.argv[1:] if argv is None else argv,
+            prog=prog,
             description="Convert published weights.",
         )
+    except UnsafeFileError as e:  # refused unread: no hint makes that file safe
+        raise UserError(str(e), code=DATA) from None
     except (FileNotFoundError, KeyError, ValueError) as e:
         message = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
-        raise SystemExit(f"error: {message}") from None
+        raise UserError(message, hint=_HINT, code=DATA) from None
+    except OSError as e:  # writing --out: a full disk, a folder that cannot be made
+        raise UserError(describe_os_error(e), code=DATA) from None
+
+
+_HINT = (
+    "convert reads the authors' files as published: nearcollision the multi-stream VGG-16 "
+    "(.pth), dronet the Keras model_weights.h5"
+)

@@ -4,6 +4,10 @@ Reads the ``data:`` section of the configs (and the ``model.num_frames`` / ``mod
 the data follows, as in ``fit``), prepares the source (generating the synthetic world if needed)
 and prints, per split, the recordings, the windows with a target, and the target histogram.
 Dotted overrides (``--data.eval_window_step 2``, ``--model.num_frames 4``) apply on top.
+
+Bad input ends as one message naming the file, key or value, with a hint: bad options and
+config files exit 2 before anything is read; the source's files are checked before any heavy
+work (generating, decoding), and bad, missing or incomplete data exits 1.
 """
 
 from __future__ import annotations
@@ -16,9 +20,12 @@ from omegaconf import OmegaConf
 
 import ttczoo.world  # noqa: F401 - its sources (SyntheticWorld, Benchmark) by short class_path
 from ttczoo.cli import DEFAULT_SOURCE, MODEL_TO_DATA
+from ttczoo.cli.data_errors import data_errors, one_line
+from ttczoo.cli.errors import USAGE, UserError
 from ttczoo.data.datamodule import ClipDataModule
+from ttczoo.data.errors import DataError
 
-__all__ = ["describe", "main"]
+__all__ = ["datamodule_from_args", "describe", "main"]
 
 
 def describe(data: ClipDataModule) -> str:
@@ -74,20 +81,44 @@ def _load(config: str):
         try:
             return OmegaConf.create(ttczoo.zoo.entry_config_yaml(config.removeprefix("zoo:")))
         except ttczoo.zoo.ZooError as e:
-            raise SystemExit(f"error: {e}") from None
+            raise UserError(str(e), code=USAGE) from None
     try:
         return OmegaConf.load(config)
     except FileNotFoundError:
-        raise SystemExit(f"error: config file {config} does not exist") from None
+        raise UserError(f"config file {config} does not exist", code=USAGE) from None
     except Exception as e:  # noqa: BLE001 - a YAML syntax error, named with its file
-        raise SystemExit(f"error: config file {config}: {e}") from None
+        raise UserError(f"config file {config}: {one_line(e)}", code=USAGE) from None
 
 
-def _parser() -> ArgumentParser:
-    parser = ArgumentParser(parser_mode="omegaconf", prog="python -m ttczoo data")
+def _parser(prog: str) -> ArgumentParser:
+    parser = ArgumentParser(parser_mode="omegaconf", prog=prog, exit_on_error=False)
     parser.add_argument("--data_config", action=ActionConfigFile, help=argparse.SUPPRESS)
     parser.add_class_arguments(ClipDataModule, "data")
     return parser
+
+
+def _parse(parser, configs: list[tuple[str | None, dict]], overrides: list[str], prog: str):
+    """The namespace of the configs (``(file or None, data section)``, in order) and the
+    overrides; a bad key or value is one message naming the config file it is in."""
+
+    def given(upto: int) -> list[str]:
+        yaml = [OmegaConf.to_yaml(OmegaConf.create({"data": c})) for _, c in configs[:upto]]
+        return [arg for text in yaml for arg in ("--data_config", text)]
+
+    try:
+        return parser.parse_args([*given(len(configs)), *overrides])
+    except argparse.ArgumentError as e:
+        message = one_line(e)
+    # Which file: the first run of configs that fails as all of them do (only on an error).
+    where = ""
+    for upto, (name, _) in enumerate(configs, start=1):
+        try:
+            parser.parse_args(given(upto))
+        except argparse.ArgumentError as e:
+            if one_line(e) == message:
+                where = f"{name}: " if name else ""
+                break
+    raise UserError(f"{where}{message}", hint=f"see {prog} --help", code=USAGE)
 
 
 def _data_overrides(args: list[str]) -> list[str]:
@@ -104,39 +135,51 @@ def _data_overrides(args: list[str]) -> list[str]:
 
 def datamodule_from_args(argv: list[str], prog: str = "python -m ttczoo data"):
     """The data module a training command line describes (its configs, ``--data.*`` overrides
-    and the model's frames and horizon), prepared; None after printing ``--help``."""
-    cli = argparse.ArgumentParser(prog=prog, add_help=False)
+    and the model's frames and horizon), prepared; None after printing ``--help``.
+
+    Raises:
+        UserError: a bad option, config or value (usage, before anything is read), or bad,
+            missing or incomplete data (its files are checked before it is prepared).
+    """
+    cli = argparse.ArgumentParser(prog=prog, add_help=False, exit_on_error=False)
     cli.add_argument("-h", "--help", action="store_true")
     cli.add_argument(
         "-c", "--config", action="append", default=[], help="YAML config(s) or zoo:NAME, as for fit"
     )
     for key in MODEL_TO_DATA:
         cli.add_argument(f"--model.{key}", dest=key, default=None, help=f"as fit's --model.{key}")
-    args, rest = cli.parse_known_args(argv)
+    try:
+        args, rest = cli.parse_known_args(argv)
+    except argparse.ArgumentError as e:
+        raise UserError(one_line(e), hint=f"see {prog} --help", code=USAGE) from None
     if args.help:
         cli.print_help()
         print("\nand the data options, as for fit:")
-        _parser().print_help()
+        _parser(prog).print_help()
         return None
     # Each config's data section goes in as a config of its own, in order, so a later one
     # replaces a source (class_path) or overrides values as in fit; the model's frames and
     # horizon follow into the data, as the training CLI links them.
-    data_configs = [{"source": DEFAULT_SOURCE}]
+    configs: list[tuple[str | None, dict]] = [(None, {"source": DEFAULT_SOURCE})]
     for config in args.config:
         sections = OmegaConf.to_container(_load(config), resolve=False) or {}
         data_cfg = dict(sections.get("data") or {})
         model_cfg = sections.get("model") or {}
         data_cfg.update({k: model_cfg[k] for k in MODEL_TO_DATA if model_cfg.get(k) is not None})
-        data_configs.append(data_cfg)
+        configs.append((config, data_cfg))
     linked = {k: getattr(args, k) for k in MODEL_TO_DATA if getattr(args, k) is not None}
-    data_configs.append(linked)
-    parser = _parser()
-    given = []
-    for data_cfg in data_configs:
-        given += ["--data_config", OmegaConf.to_yaml(OmegaConf.create({"data": data_cfg}))]
-    namespace = parser.parse_args([*given, *_data_overrides(rest)])
-    data = parser.instantiate(namespace).data
-    data.prepare_data()
+    configs.append(("--model." + "/".join(linked) if linked else None, linked))
+    parser = _parser(prog)
+    namespace = _parse(parser, configs, _data_overrides(rest), prog)
+    with data_errors(missing_hint="check the path in the config (data.source)"):
+        try:
+            data = parser.instantiate(namespace).data
+        except DataError:
+            raise
+        except (TypeError, ValueError) as e:  # a value the source or the data module refuses
+            raise UserError(one_line(e), hint=f"see {prog} --help", code=USAGE) from None
+        data.source.check()  # cheap: the files, before generating or decoding anything
+        data.prepare_data()
     return data
 
 
@@ -145,4 +188,5 @@ def main(argv: list[str] | None = None) -> None:
         print(f"usage: python -m ttczoo data [--config C ...] [--data.* ...]\n\n{__doc__}")
     data = datamodule_from_args(list(argv or []))
     if data is not None:
-        print(describe(data))
+        with data_errors():
+            print(describe(data))

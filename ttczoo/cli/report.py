@@ -6,16 +6,22 @@
 
 An input is a run folder (``test_metrics.json`` + ``test_predictions.csv`` written by ``test`` or
 ``fit --test_after_fit true``), a sweep folder (``sweep.json``: its finished runs; unfinished ones
-are noted and left out), a ``runs.json`` a report wrote, or any other folder (every run and sweep
-below it, e.g. ``baseline --out``'s). ``LABEL=PATH`` labels the runs under PATH (default: a run's
-method without its frames; a sweep's folder name and the grid keys other than the frames).
+are noted and left out), a ``runs.json`` a report wrote (or a folder holding one that is neither a
+run nor a sweep folder), or any other folder (every run and sweep below it, e.g. ``baseline
+--out``'s). ``LABEL=PATH`` labels the runs under PATH (default: a run's method without its frames;
+a sweep's folder name and the grid keys other than the frames).
 
 Runs with the same label and frames are one row, mean ± std over their seeds; a label at two or
-more frame counts is a Table I series. Every run must share the data, split, horizon and bucket
-edges. Written into --out: ``table_i`` (when there is a series), ``table_ii``, ``table_iii`` as
-``.md`` and ``.csv``, ``table_i.png``, ``table_iii.png``, ``bootstrap.md``/``.csv`` (the MAE
-difference of each pair of rows on the windows both have, resampling test recordings) and
-``runs.json`` (the runs used, from which the same tables render again).
+more frame counts is a Table I series. A label's runs must share the architecture (but for the
+frames), and a row's runs be seeds of one model (distinct seeds, not null, not one checkpoint):
+otherwise label them apart. Every run must share the data (its data_id where every run has one,
+else its description), split, horizon and bucket edges. --out may not be an input, nor lie in a
+run or sweep folder given as input.
+
+Written into --out: ``table_i`` (when there is a series), ``table_ii``, ``table_iii`` as ``.md``
+and ``.csv``, ``table_i.png``, ``table_iii.png``, ``bootstrap.md``/``.csv`` (the MAE difference
+of each pair of rows on the windows both have, resampling test recordings: not the spread
+between seeds) and ``runs.json`` (the runs used, from which the same tables render again).
 """
 
 from __future__ import annotations
@@ -74,9 +80,14 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     from ttczoo.report import write_report
+    from ttczoo.report.runs import check_out_dir
 
     parser = _parser()
     args = parser.parse_args(argv)
+    try:
+        check_out_dir(args.inputs, args.out)
+    except ValueError as e:
+        parser.error(str(e))
     try:
         report = write_report(
             args.inputs,

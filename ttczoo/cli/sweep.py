@@ -14,11 +14,20 @@ test_metrics.json. ``OUT/sweep.json`` lists the runs. Grid values are YAML scala
 ``data.horizon_s`` sweep ``model.*`` (the data follows the model). Arguments after the options
 (dotted overrides, e.g. ``--trainer.max_epochs 3``) go to every run.
 
-The sweep resumes: a run with ``test_metrics.json`` is finished and kept, any other run folder
-is emptied and the run redone (``--print_commands`` too: run its lines from this directory,
-e.g. as a SLURM array, and a later plain sweep skips what they finished). A sweep folder that
-holds another sweep (other configs, grid, seeds or overrides) is refused. The exit status is 1
-when a run failed, 130 when interrupted.
+The sweep resumes: a run whose ``test_metrics.json`` reads as ttczoo.test_metrics/1 is finished
+and kept; any other run folder is emptied and the run redone, when its turn comes. While a run
+runs, its folder holds ``running.json`` (the sweep's pid, host and start): another sweep of the
+same folder skips that run (so two sweeps share the runs), removes the lock of a sweep of this
+host that has died, and skips a run locked by another host ("running elsewhere?": remove
+RUN/running.json to redo it). A sweep folder that holds another sweep (other configs or config
+contents (sha256; a zoo:NAME's not), grid or its key order, seeds or overrides) is refused. The
+exit status is 1 when a run failed, 130 when interrupted.
+
+``--print_commands`` removes nothing: it writes sweep.json and each unfinished run's
+sweep_run.yaml and prints its command (a fit overwrites what the folder holds), leaving out runs
+a sweep runs now. Run the lines from this directory, e.g. as a SLURM array; a later plain sweep
+skips what they finished, but redoes a run one of them is still running (they write no
+running.json): start it once they have ended.
 """
 
 from __future__ import annotations
@@ -75,7 +84,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--print_commands",
         action="store_true",
-        help="print each unfinished run's command (one a line) instead of running it",
+        help="print each unfinished run's command (one a line) instead of running it; "
+        "removes nothing",
     )
     p.add_argument(
         "--wandb",
@@ -128,11 +138,13 @@ def main(argv: list[str] | None = None) -> None:
             )
     if args.print_commands:
         try:
-            commands = pending_commands(sweep)
+            commands, notes = pending_commands(sweep)
         except SweepError as e:
             raise SystemExit(f"error: {e}") from None
         for command in commands:
             print(command)
+        for note in notes:
+            print(f"note: {note}", file=sys.stderr)
         print(
             f"{len(commands)} of {len(sweep.runs)} runs unfinished in {sweep.out}", file=sys.stderr
         )

@@ -15,12 +15,13 @@ zoo table [--write README.md | --check README.md]   the README's zoo table
 
 from __future__ import annotations
 
+import difflib
 import os
 import sys
 from pathlib import Path
 
-from jsonargparse import CLI
-
+from ttczoo.cli.arguments import run_cli
+from ttczoo.cli.errors import DATA, USAGE, UserError
 from ttczoo.zoo import core
 from ttczoo.zoo.errors import ZooError
 
@@ -122,7 +123,10 @@ def verify() -> None:
         )
         bad += status not in ("ok", "missing")
     if bad:
-        raise SystemExit(f"{bad} file(s) failed verification")
+        raise UserError(
+            f"{bad} file(s) failed verification (listed above)",
+            hint="python -m ttczoo zoo get NAME fetches a deleted copy again",
+        )
 
 
 def add(
@@ -271,8 +275,9 @@ def table(*, write: Path | None = None, check: Path | None = None) -> None:
         raise ZooError(str(e)) from e
     if check is not None:
         if new != text:
-            raise SystemExit(
-                f"{target}: the zoo table is out of date; run zoo table --write {target}"
+            raise UserError(
+                f"{target}: the zoo table is out of date",
+                hint=f"python -m ttczoo zoo table --write {target}",
             )
         print(f"{target}: zoo table up to date")
     elif new != text:
@@ -294,24 +299,35 @@ COMMANDS = {
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Run ``zoo`` with ``argv`` (the arguments after ``zoo``)."""
+    """Run ``zoo`` with ``argv`` (the arguments after ``zoo``).
+
+    A zoo error (an unknown entry, a file that fails its hash, a checkpoint that is none) or a
+    failed write is one ``error:`` line, exit 1; a bad command or option exits 2.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
-        if argv and argv[0] not in ("-h", "--help"):
-            print(f"error: unknown zoo command {argv[0]!r}\n", file=sys.stderr)
+    if not argv or argv[0] in ("-h", "--help"):
         print("usage: python -m ttczoo zoo COMMAND ...   (COMMAND --help for its options)")
         print("\n".join(__doc__.split("\n\n", 1)[1].strip().splitlines()))
-        if argv and argv[0] not in ("-h", "--help"):
-            raise SystemExit(2)
         return
     command = argv[0]
+    if command not in COMMANDS:
+        close = difflib.get_close_matches(command, list(COMMANDS), n=1)
+        raise UserError(
+            f"unknown zoo command {command!r}" + (f"; did you mean {close[0]}?" if close else ""),
+            hint=f"the commands: {', '.join(COMMANDS)} (python -m ttczoo zoo --help)",
+            code=USAGE,
+        )
     try:
         # One parser per command: a command called "config" would clash with the --config
         # option that jsonargparse gives a parser of several commands.
-        CLI(COMMANDS[command], args=argv[1:], prog=f"python -m ttczoo zoo {command}")
+        run_cli(COMMANDS[command], argv[1:], prog=f"python -m ttczoo zoo {command}")
         sys.stdout.flush()
     except ZooError as e:
-        raise SystemExit(f"error: {e}") from None
+        raise UserError(str(e), code=DATA) from None
     except BrokenPipeError:  # `zoo list | head`: the reader left, which is not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         raise SystemExit(0) from None
+    except OSError as e:  # a write that failed (a full disk), a folder that cannot be made
+        from ttczoo.models.weights import describe_os_error
+
+        raise UserError(describe_os_error(e), code=DATA) from None

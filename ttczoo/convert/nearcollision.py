@@ -132,7 +132,8 @@ def convert_nearcollision(
         source: Name used in error messages (e.g. the file).
 
     Returns:
-        The TTCNet in eval mode; ``net.seconds(net(clip))`` is the paper's prediction + Mean.
+        The TTCNet in eval mode; ``net.seconds(net(clip))`` is the paper's prediction + Mean
+        (clamped to the 6 s horizon, as every ttczoo forecast).
 
     Raises:
         KeyError: If a key the widths are read from is missing.

@@ -28,6 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ttczoo.data.errors import DataError
 from ttczoo.data.mapping_file import read_mapping_file
 
 __all__ = [
@@ -47,7 +48,7 @@ _FILE_KEYS = ("K", "extrinsic", "extrinsic_form", "image_size", "distortion", "n
 _ORTHONORMAL_TOL = 1e-3
 
 
-class CalibrationError(ValueError):
+class CalibrationError(DataError):
     """A calibration is malformed: wrong shapes, a rotation that is not one, a bad file."""
 
 

@@ -8,16 +8,22 @@ The source decides where frames and labels come from and how they are split
 stride, horizon, batches, augmentation. Frames are served at their stored size unless
 ``image_size`` asks the loader to resize them; the model resizes to its own input size, so a
 frame is resized once.
+
+Training batches come in a seeded order with a seed per sample (:mod:`ttczoo.data.sampling`);
+the module's ``state_dict`` (saved in every checkpoint) holds that seed and how far the epoch got,
+so a run resumed from a checkpoint serves exactly the batches the uninterrupted run would have.
+Under DDP every rank trains on its share; evaluation gives every window to exactly one rank.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import lightning as L
 from torch.utils.data import DataLoader
 
 from ttczoo.data.dataset import ClipDataset
+from ttczoo.data.sampling import ResumableShuffle, SeededSamples, eval_sampler, run_seed
 from ttczoo.data.sources import ClipSource, WindowRule
 from ttczoo.data.transforms import train_transform
 from ttczoo.data.windows import WindowIndex
@@ -119,6 +125,10 @@ class ClipDataModule(L.LightningDataModule):
         self.window_step, self.eval_window_step = window_step, eval_window_step
         self.predict_split = predict_split
         self._datasets: dict[str, ClipDataset] = {}
+        # The training order's seed (fixed at the first training loader, or by a checkpoint) and
+        # where a restored checkpoint left its epoch: (epoch, batches done).
+        self.train_seed: int | None = None
+        self._resume_at: tuple[int, int] | None = None
 
     def rule(self, split: str) -> WindowRule:
         """How windows of ``split`` are cut (``predict``: as evaluation, whatever its split)."""
@@ -213,28 +223,66 @@ class ClipDataModule(L.LightningDataModule):
         if stage in ("fit", "validate", "test"):
             self._require_labels(stage)
 
-    def _loader(self, split: str, *, shuffle: bool, drop_last: bool = False) -> DataLoader:
+    def _ranks(self) -> tuple[int, int]:
+        """(world size, this rank) of the trainer running this module; (1, 0) outside one."""
+        trainer = self.trainer
+        return (trainer.world_size, trainer.global_rank) if trainer is not None else (1, 0)
+
+    def _loader(self, split: str) -> DataLoader:
+        dataset = self.dataset(split)
+        world, rank = self._ranks()
         return DataLoader(
-            self.dataset(split),
+            dataset,
             batch_size=self.batch_size,
-            shuffle=shuffle,
+            sampler=eval_sampler(dataset, num_replicas=world, rank=rank) if world > 1 else None,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
-            drop_last=drop_last,
         )
 
     def train_dataloader(self) -> DataLoader:
+        dataset = self.dataset("train")
+        if self.train_seed is None:
+            self.train_seed = run_seed()
+        world, rank = self._ranks()
+        sampler = ResumableShuffle(dataset, seed=self.train_seed, num_replicas=world, rank=rank)
+        if self._resume_at is not None:
+            epoch, batches = self._resume_at
+            sampler.resume_at(epoch, batches * self.batch_size)
+            self._resume_at = None
         # A last training batch of one sample breaks BatchNorm on 1x1 maps (ResNet-8 at 32 px,
         # I3D): drop it then, and only then (one window an epoch, a new one each epoch).
-        size = len(self.dataset("train"))
-        lone_last = size > 1 and size % self.batch_size == 1
-        return self._loader("train", shuffle=True, drop_last=lone_last)
+        size = sampler.num_samples  # this rank's share
+        return DataLoader(
+            SeededSamples(dataset),
+            batch_size=self.batch_size,
+            sampler=sampler,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+            drop_last=size > 1 and size % self.batch_size == 1,
+        )
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader("val", shuffle=False)
+        return self._loader("val")
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)
+        return self._loader("test")
 
     def predict_dataloader(self) -> DataLoader:
-        return self._loader("predict", shuffle=False)
+        return self._loader("predict")
+
+    # -- resuming -------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """The training order's seed and how far this epoch got (what a resumed run skips)."""
+        if self.train_seed is None or self.trainer is None:
+            return {}
+        progress = self.trainer.fit_loop.epoch_loop.batch_progress.current
+        return {
+            "train_seed": self.train_seed,
+            "epoch": self.trainer.current_epoch,
+            "batches_done": progress.processed,
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if "train_seed" in state_dict:
+            self.train_seed = int(state_dict["train_seed"])
+            self._resume_at = (int(state_dict["epoch"]), int(state_dict["batches_done"]))

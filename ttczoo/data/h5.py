@@ -26,16 +26,21 @@ from typing import Literal
 
 import numpy as np
 
+from ttczoo.data.errors import DataError
 from ttczoo.data.windows import WindowIndex
 
 __all__ = ["H5FormatError", "H5Frames", "H5Info", "read_h5_info"]
 
 ChannelOrder = Literal["rgb", "bgr"]
 REQUIRED = ("rgb", "labels")
+_LAYOUT = "an .h5 window file holds rgb (N, F, H, W, 3) uint8, labels (N,) seconds, Mean, Variance"
 
 
-class H5FormatError(ValueError):
+class H5FormatError(DataError):
     """An ``.h5`` window file lacks a dataset or holds shapes that disagree."""
+
+    def __init__(self, message: str, *, hint: str | None = _LAYOUT) -> None:
+        super().__init__(message, hint=hint)
 
 
 @dataclass(frozen=True)
@@ -85,13 +90,15 @@ def read_h5_info(path: Path | str) -> H5Info:
     try:
         file = h5py.File(path, "r")
     except OSError as e:
-        raise H5FormatError(f"{path}: not a readable HDF5 file ({e})") from None
+        raise H5FormatError(
+            f"{path}: not a readable HDF5 file ({e})",
+            hint="is it an .h5 file, and was it copied completely?",
+        ) from None
     with file:
         missing = [k for k in REQUIRED if k not in file]
         if missing:
             raise H5FormatError(
-                f"{path}: missing dataset(s) {missing}; found keys {sorted(file.keys())}; "
-                "expected rgb (N, F, H, W, 3) uint8, labels (N,), Mean, Variance"
+                f"{path}: missing dataset(s) {missing}; found keys {sorted(file.keys())}"
             )
         rgb, labels = file["rgb"], file["labels"]
         if not isinstance(rgb, h5py.Dataset) or not isinstance(labels, h5py.Dataset):

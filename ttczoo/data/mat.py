@@ -28,6 +28,8 @@ import h5py
 import numpy as np
 import scipy.io
 
+from ttczoo.data.errors import DataError
+
 __all__ = ["CELL_KEYS", "RawDataError", "RawRecording", "write_raw_mat"]
 
 #: The cell arrays of a raw recording; left images and clouds are required.
@@ -36,7 +38,7 @@ _REQUIRED = ("left_imgs", "clouds")
 _H5_SKIP = ("#refs#", "#subsystem#")
 
 
-class RawDataError(ValueError):
+class RawDataError(DataError):
     """A raw recording is missing a key, has inconsistent cells or a malformed entry."""
 
 

@@ -10,22 +10,32 @@ Layout of a recording folder::
       ground_truth.npz optional per-frame arrays (synthetic world, annotation)
 
 A window of N frames reads N slices of the memory map, so every frame is stored once however
-many windows use it. Folders are written under a temporary name and renamed when complete,
-so an interrupted write never leaves a folder that looks finished.
+many windows use it. Folders are written under a temporary name (``NAME.partial-XXXXXXXX``)
+and renamed when complete, so an interrupted write never leaves a folder that looks finished;
+frame files are allocated whole before the first frame, so a full disk fails at once, naming
+the recording, and leaves whatever was there before.
+
+A folder of recordings never loses one silently: :func:`find_recordings` refuses a folder that
+holds an incomplete recording (a missing or broken ``meta.json``, frames or ``labels.csv``),
+naming it and what it lacks, since leaving it out would change the split by recording of all the
+others. Temporary folders of interrupted writes are left out with a warning.
 """
 
 from __future__ import annotations
 
 import csv
+import errno
 import json
 import os
 import shutil
 import uuid
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from ttczoo.data.errors import DataError
 from ttczoo.task import FPS
 
 __all__ = [
@@ -33,10 +43,14 @@ __all__ = [
     "FORMAT_VERSION",
     "Recording",
     "RecordingError",
+    "RecordingWriteError",
     "RecordingWriter",
     "find_recordings",
     "is_complete_recording",
+    "is_partial",
     "read_label_csv",
+    "recording_problem",
+    "remove_partial_recordings",
 ]
 
 FORMAT = "ttczoo-recording"
@@ -45,48 +59,195 @@ META = "meta.json"
 LABELS = "labels.csv"
 GROUND_TRUTH = "ground_truth.npz"
 _TMP_MARK = ".partial-"
+#: Files of which any one makes a folder a recording (finished or not).
+_RECORDING_FILES = (META, LABELS, "left.npy", "right.npy", GROUND_TRUTH)
+_META_KEYS = {"fps": float, "num_frames": int, "height": int, "width": int}
+_LABELS_HINT = (
+    "labels are a text CSV with the header frame,near_collision[,min_distance_m] and one row "
+    "per frame (0, 1, 2, ...)"
+)
 
 
-class RecordingError(ValueError):
+class RecordingError(DataError):
     """A recording folder is missing, incomplete or inconsistent."""
+
+
+class RecordingWriteError(OSError):
+    """Writing a recording failed (a full disk, ...); nothing of it was left behind.
+
+    ``errno`` is the failure's (``errno.ENOSPC`` for a full disk); the message names the
+    recording and the step.
+    """
+
+    def __str__(self) -> str:
+        return str(self.strerror)
 
 
 def _frames_file(camera: str) -> str:
     return f"{camera}.npy"
 
 
+def is_partial(path: Path | str) -> bool:
+    """True for the temporary folder of a write in progress (or of one that was killed)."""
+    return _TMP_MARK in Path(path).name
+
+
+def _read_meta(path: Path) -> dict:
+    """``path/meta.json``, checked; a RecordingError names what is wrong."""
+    meta_path = path / META
+    if not meta_path.is_file():
+        raise RecordingError(
+            f"recording {path}: {META} is missing",
+            hint="an interrupted write or copy? Write or copy the recording again",
+        )
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise RecordingError(
+            f"recording {path}: {META} is not valid JSON, truncated? ({e})",
+            hint="an interrupted write or copy? Write or copy the recording again",
+        ) from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise RecordingError(f"recording {path}: {META} is not a {FORMAT} file")
+    for key, kind in _META_KEYS.items():
+        try:
+            meta[key] = kind(meta[key])
+        except KeyError:
+            raise RecordingError(f"recording {path}: {META} has no {key}") from None
+        except (TypeError, ValueError):
+            raise RecordingError(
+                f"recording {path}: {META} has {key}={meta[key]!r}, not a number"
+            ) from None
+    cameras = meta.get("cameras")
+    if not isinstance(cameras, list) or not cameras or not all(isinstance(c, str) for c in cameras):
+        raise RecordingError(
+            f"recording {path}: {META} has cameras={cameras!r}, not a list of names"
+        )
+    return meta
+
+
+def recording_problem(path: Path | str) -> str | None:
+    """What keeps ``path`` from being a finished recording (``"labels.csv is missing"``), or None.
+
+    Reads ``meta.json`` and looks at the other files' presence and size, not their contents.
+    """
+    path = Path(path)
+    if is_partial(path):
+        return "a temporary folder of an unfinished write"
+    try:
+        meta = _read_meta(path)
+    except RecordingError as e:
+        return str(e).removeprefix(f"recording {path}: ")
+    frame_bytes = meta["num_frames"] * meta["height"] * meta["width"] * 3
+    for camera in meta["cameras"]:
+        frames = path / _frames_file(camera)
+        if not frames.is_file():
+            return f"{frames.name} is missing (camera {camera})"
+        if frames.stat().st_size < frame_bytes:
+            return (
+                f"{frames.name} is truncated ({frames.stat().st_size} bytes, {frame_bytes} needed)"
+            )
+    if not (path / LABELS).is_file():
+        return f"{LABELS} is missing"
+    return None
+
+
 def is_complete_recording(path: Path | str) -> bool:
     """True when `path` is a finished recording folder (not a temporary one)."""
-    path = Path(path)
-    if _TMP_MARK in path.name or not (path / META).is_file():
-        return False
-    try:
-        meta = json.loads((path / META).read_text())
-    except (OSError, json.JSONDecodeError):
-        return False
-    return (
-        meta.get("format") == FORMAT
-        and all((path / _frames_file(c)).is_file() for c in meta.get("cameras", ()))
-        and (path / LABELS).is_file()
-    )
+    return recording_problem(path) is None
+
+
+def _looks_like_recording(path: Path) -> bool:
+    return any((path / name).exists() for name in _RECORDING_FILES)
 
 
 def find_recordings(root: Path | str) -> list[Path]:
-    """Finished recording folders directly under `root` (or `root` itself), sorted by name."""
+    """Finished recording folders directly under `root` (or `root` itself), sorted by name.
+
+    Folders that hold none of a recording's files are not recordings and are passed over;
+    temporary folders of interrupted writes are left out with a warning.
+
+    Raises:
+        RecordingError: `root` does not exist, or it (or a folder in it) is an incomplete
+            recording: an error, not a recording fewer, since leaving one out silently would
+            change the split by recording of all the others. The message names each folder and
+            what it lacks.
+    """
     root = Path(root)
     if not root.is_dir():
-        raise RecordingError(f"recordings folder {root} does not exist")
-    if is_complete_recording(root):
+        raise RecordingError(
+            f"recordings folder {root} does not exist",
+            hint="give the folder that holds the recording folders (or one recording folder)",
+        )
+    if _looks_like_recording(root):
+        problem = recording_problem(root)
+        if problem is not None:
+            raise RecordingError(
+                f"recording {root} is incomplete: {problem}",
+                hint="write or copy it again (a folder of videos or images is a Videos source)",
+            )
         return [root]
-    return sorted(p for p in root.iterdir() if p.is_dir() and is_complete_recording(p))
+    found, incomplete, partial = [], [], []
+    for folder in sorted(p for p in root.iterdir() if p.is_dir()):
+        if is_partial(folder):
+            partial.append(folder.name)
+        elif _looks_like_recording(folder):
+            problem = recording_problem(folder)
+            if problem is None:
+                found.append(folder)
+            else:
+                incomplete.append(f"{folder.name}: {problem}")
+    if incomplete:
+        shown = "; ".join(incomplete[:5]) + ("; ..." if len(incomplete) > 5 else "")
+        raise RecordingError(
+            f"{root}: {len(incomplete)} incomplete recording folder(s): {shown}",
+            hint="an interrupted write or copy? Write or copy them again, or move them out of "
+            "the folder",
+        )
+    if partial:
+        warnings.warn(
+            f"{root}: left out {len(partial)} temporary folder(s) of interrupted writes "
+            f"({', '.join(partial[:3])}{', ...' if len(partial) > 3 else ''}); remove them",
+            stacklevel=2,
+        )
+    return found
+
+
+def remove_partial_recordings(root: Path | str) -> list[Path]:
+    """Remove the temporary folders of interrupted writes directly under ``root``.
+
+    Only for a folder no other process is writing (hold its lock:
+    :func:`ttczoo.data.partial.exclusive`). Returns what was removed.
+    """
+    root = Path(root)
+    stale = sorted(p for p in root.glob(f"*{_TMP_MARK}*") if p.is_dir()) if root.is_dir() else []
+    for folder in stale:
+        shutil.rmtree(folder, ignore_errors=True)
+    return stale
+
+
+def _reserve(path: Path) -> None:
+    """Allocate all of ``path`` now, so that a full disk fails here, as an OSError, rather
+    than as a SIGBUS that kills the process when a memory-mapped page is first written."""
+    if not hasattr(os, "posix_fallocate"):  # macOS, Windows: writes as they come
+        return
+    with open(path, "r+b") as f:
+        try:
+            os.posix_fallocate(f.fileno(), 0, os.fstat(f.fileno()).st_size)
+        except OSError as e:
+            if e.errno not in (errno.EINVAL, errno.EOPNOTSUPP, errno.ENOSYS):
+                raise  # ENOSPC above all; a filesystem that cannot say is left as it was
 
 
 class RecordingWriter:
     """Writes one recording atomically.
 
-    Frames go straight into memory-mapped ``.npy`` files in a temporary sibling folder; on a
-    clean exit labels and metadata are written and the folder is renamed into place. On an
-    exception the temporary folder is removed.
+    Frames go straight into memory-mapped ``.npy`` files, allocated whole on entry, in a
+    temporary sibling folder; on a clean exit labels and metadata are written and the folder is
+    renamed into place (a recording already there is replaced only then). On an exception (a
+    full disk, Ctrl-C, SIGTERM where :func:`ttczoo.data.partial.sigterm_as_exit` is on) the
+    temporary folder is removed; a failed write raises :class:`RecordingWriteError`, naming
+    the recording and the step.
     """
 
     def __init__(
@@ -120,15 +281,37 @@ class RecordingWriter:
         self._ground_truth: dict[str, np.ndarray] = {}
 
     def __enter__(self) -> RecordingWriter:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp.mkdir()
         shape = (self.num_frames, self.height, self.width, 3)
-        for camera in self.cameras:
-            self._frames[camera] = np.lib.format.open_memmap(
-                self._tmp / _frames_file(camera), mode="w+", dtype=np.uint8, shape=shape
-            )
-            self._written[camera] = np.zeros(self.num_frames, dtype=bool)
+        step = f"creating {self._tmp.name}"
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._tmp.mkdir()
+            for camera in self.cameras:
+                file = self._tmp / _frames_file(camera)
+                step = f"allocating {file.name} ({np.prod(shape) / 1e6:.1f} MB)"
+                self._frames[camera] = np.lib.format.open_memmap(
+                    file, mode="w+", dtype=np.uint8, shape=shape
+                )
+                _reserve(file)
+                self._written[camera] = np.zeros(self.num_frames, dtype=bool)
+        except BaseException as e:
+            self._discard()
+            if isinstance(e, OSError):
+                raise self._write_error(e, step) from e
+            raise
         return self
+
+    def _discard(self) -> None:
+        self._frames.clear()
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def _write_error(self, error: OSError, step: str) -> RecordingWriteError:
+        return RecordingWriteError(
+            error.errno,
+            f"recording {self.path}: {step} failed: {error.strerror or error}; nothing of it "
+            "was written"
+            + (" (the recording already there is kept)" if self.path.exists() else ""),
+        )
 
     def write_frame(self, camera: str, index: int, frame: np.ndarray) -> None:
         """Store frame `index` of `camera`: (H, W, 3) uint8 RGB."""
@@ -165,14 +348,12 @@ class RecordingWriter:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is not None:
-            self._frames.clear()
-            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._discard()
             return
         try:
             self._finish()
         except BaseException:
-            self._frames.clear()
-            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._discard()
             raise
 
     def _finish(self) -> None:
@@ -185,12 +366,24 @@ class RecordingWriter:
                 )
         if self._labels is None:
             raise RecordingError(f"{self.path.name}: set_labels() was never called")
-        for frames in self._frames.values():
-            frames.flush()
-        self._frames.clear()
-        _write_labels(self._tmp / LABELS, self._labels, self._min_distance)
-        if self._ground_truth:
-            np.savez_compressed(self._tmp / GROUND_TRUTH, **self._ground_truth)
+        step = "flushing the frames"
+        try:
+            for frames in self._frames.values():
+                frames.flush()
+            self._frames.clear()
+            step = f"writing {LABELS}"
+            _write_labels(self._tmp / LABELS, self._labels, self._min_distance)
+            if self._ground_truth:
+                step = f"writing {GROUND_TRUTH}"
+                np.savez_compressed(self._tmp / GROUND_TRUTH, **self._ground_truth)
+            step = f"writing {META}"
+            self._write_meta()
+            step = f"renaming {self._tmp.name} to {self.path.name}"
+            self._replace()
+        except OSError as e:
+            raise self._write_error(e, step) from e
+
+    def _write_meta(self) -> None:
         meta = {
             "format": FORMAT,
             "version": FORMAT_VERSION,
@@ -203,9 +396,16 @@ class RecordingWriter:
             "extra": self.extra,
         }
         (self._tmp / META).write_text(json.dumps(meta, indent=2))
-        if self.path.exists():
-            shutil.rmtree(self.path)
+
+    def _replace(self) -> None:
+        if not self.path.exists():
+            os.replace(self._tmp, self.path)
+            return
+        # Move the old recording aside first: it goes only once the new one is in place.
+        old = self.path.with_name(f"{self.path.name}{_TMP_MARK}old-{uuid.uuid4().hex[:8]}")
+        os.replace(self.path, old)
         os.replace(self._tmp, self.path)
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _write_labels(path: Path, labels: np.ndarray, min_distance: np.ndarray | None) -> None:
@@ -231,16 +431,30 @@ def read_label_csv(path: Path | str) -> tuple[np.ndarray, np.ndarray | None]:
         ``(near_collision uint8, min_distance_m float32 or None)``, one value per frame.
 
     Raises:
-        RecordingError: A missing file, missing columns, or a bad row (its line named).
+        RecordingError: A missing file, one that is not a text CSV, missing columns, or a bad
+            row (its line named).
     """
     path = Path(path)
     if not path.is_file():
-        raise RecordingError(f"label file {path} is missing")
+        raise RecordingError(f"label file {path} is missing", hint=_LABELS_HINT)
+    try:
+        return _read_labels(path)
+    except UnicodeDecodeError as e:
+        raise RecordingError(
+            f"{path}: not a text CSV (byte {e.start} is not UTF-8 text)", hint=_LABELS_HINT
+        ) from None
+    except csv.Error as e:
+        raise RecordingError(f"{path}: not a readable CSV ({e})", hint=_LABELS_HINT) from None
+
+
+def _read_labels(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: a spreadsheet's BOM
         reader = csv.DictReader(f)
         fields = reader.fieldnames or []
         if not {"frame", "near_collision"} <= set(fields):
-            raise RecordingError(f"{path}: needs columns 'frame,near_collision', found {fields}")
+            raise RecordingError(
+                f"{path}: needs columns 'frame,near_collision', found {fields}", hint=_LABELS_HINT
+            )
         has_dist = "min_distance_m" in fields
         labels, dists = [], []
         for line, row in enumerate(reader, start=2):
@@ -273,24 +487,16 @@ class Recording:
     def __init__(self, path: Path | str) -> None:
         self.path = Path(path)
         self.name = self.path.name
-        meta_path = self.path / META
-        if not meta_path.is_file():
-            raise RecordingError(f"recording {self.path}: {META} is missing (incomplete write?)")
-        try:
-            self.meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as e:
-            raise RecordingError(f"recording {self.path}: {META} is not valid JSON: {e}") from None
-        if self.meta.get("format") != FORMAT:
-            raise RecordingError(f"recording {self.path}: {META} is not a {FORMAT} file")
-        self.fps = float(self.meta["fps"])
-        self.num_frames = int(self.meta["num_frames"])
-        self.height, self.width = int(self.meta["height"]), int(self.meta["width"])
+        self.meta = _read_meta(self.path)
+        self.fps = self.meta["fps"]
+        self.num_frames = self.meta["num_frames"]
+        self.height, self.width = self.meta["height"], self.meta["width"]
         self.cameras: tuple[str, ...] = tuple(self.meta["cameras"])
         self.labels, self.min_distance_m = read_label_csv(self.path / LABELS)
         if len(self.labels) != self.num_frames:
             raise RecordingError(
-                f"recording {self.name}: {LABELS} has {len(self.labels)} frames but "
-                f"{META} says {self.num_frames}"
+                f"recording {self.path}: {LABELS} has {len(self.labels)} frames but "
+                f"{META} says {self.num_frames} (truncated?)"
             )
         for camera in self.cameras:
             self._check_frames(camera)
@@ -300,7 +506,7 @@ class Recording:
         path = self.path / _frames_file(camera)
         if not path.is_file():
             raise RecordingError(
-                f"recording {self.name}: frames of camera {camera} ({path.name}) missing"
+                f"recording {self.path}: frames of camera {camera} ({path.name}) missing"
             )
         expected = (self.num_frames, self.height, self.width, 3)
         try:
@@ -310,12 +516,12 @@ class Recording:
             frame_bytes = self.height * self.width * 3
             complete = max(0, (path.stat().st_size - 128) // frame_bytes)
             raise RecordingError(
-                f"recording {self.name}: {path.name} is truncated or corrupt ({e}); "
+                f"recording {self.path}: {path.name} is truncated or corrupt ({e}); "
                 f"frames from about frame {min(complete, self.num_frames - 1)} on are unreadable"
             ) from None
         if frames.shape != expected or frames.dtype != np.uint8:
             raise RecordingError(
-                f"recording {self.name}: {path.name} holds {frames.dtype}{frames.shape}, "
+                f"recording {self.path}: {path.name} holds {frames.dtype}{frames.shape}, "
                 f"expected uint8{expected} (missing frames?)"
             )
 

@@ -27,16 +27,19 @@ import dataclasses
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from ttczoo.data.dataset import FrameReader, RecordingFrames
+from ttczoo.data.errors import DataError
 from ttczoo.data.h5 import H5FormatError, H5Frames, H5Info, read_h5_info
 from ttczoo.data.recordings import Recording, RecordingError, find_recordings
-from ttczoo.data.video import ingest_videos, is_labelled
+from ttczoo.data.video import check_video_sources, ingest_videos, is_labelled
 from ttczoo.data.windows import WindowIndex, build_windows
 from ttczoo.task import FPS
+
+if TYPE_CHECKING:  # torch: not for world generation's worker processes, which never read
+    from ttczoo.data.dataset import FrameReader
 
 __all__ = [
     "SPLITS",
@@ -51,6 +54,10 @@ __all__ = [
 
 SPLITS = ("train", "val", "test")
 Split = Literal["train", "val", "test", "all"]
+_NONE_HINT = (
+    "a recording is a folder with meta.json, left.npy and labels.csv (written by ttczoo: "
+    "annotate, the synthetic world); videos or image folders are a Videos source"
+)
 
 
 @dataclass(frozen=True)
@@ -96,6 +103,10 @@ class ClipSource(ABC):
     disk is opened on first use and cached, so a source pickles cheaply to loader workers.
     """
 
+    def check(self) -> None:  # noqa: B027 - optional: a generated source has nothing to check
+        """Check the source's files cheaply, before any heavy work (decoding, generating,
+        training): what fails here would fail later, with the same error naming the file."""
+
     def prepare(self) -> None:  # noqa: B027 - optional: most sources are on disk already
         """Make the data exist on disk (generate, ingest); Lightning runs it once per node."""
 
@@ -124,9 +135,10 @@ class ClipSource(ABC):
         """Mean and std of the training targets, seconds (the model trains on the centred ones)."""
         ttc = self.windows("train", rule, with_targets_only=True).ttc_s
         if len(ttc) == 0:
-            raise ValueError(
-                "the train split has no window with a target, so there is no target mean; "
-                "give model.target_mean or more training data"
+            raise DataError(
+                "the train split has no window with a target, so there is no target mean "
+                f"({self.describe()})",
+                hint="give model.target_mean, or more training data with near collisions",
             )
         return float(np.mean(ttc)), float(np.std(ttc))
 
@@ -192,7 +204,7 @@ class RecordingSource(ClipSource):
         if "recordings" not in self._cache:
             paths = self.recording_paths()
             if not paths:
-                raise RecordingError(f"{self.describe()}: no finished recordings")
+                raise RecordingError(f"{self.describe()}: no finished recordings", hint=_NONE_HINT)
             self._cache["recordings"] = [Recording(p) for p in paths]
         return self._cache["recordings"]
 
@@ -226,8 +238,10 @@ class RecordingSource(ClipSource):
         for r in recordings:
             if abs(r.fps - rule.fps) > 1e-6:
                 raise RecordingError(
-                    f"recording {r.name} is at {r.fps:g} fps but the data module expects "
-                    f"fps={rule.fps:g} (videos are resampled to Videos.fps: give both)"
+                    f"recording {r.path} is at {r.fps:g} fps but the data module expects "
+                    f"fps={rule.fps:g}",
+                    hint=f"give --data.fps {r.fps:g} (videos are resampled to Videos.fps: give "
+                    "both)",
                 )
         members = set(self._split()[split])
         labels = [r.labels if i in members else r.labels[:0] for i, r in enumerate(recordings)]
@@ -242,6 +256,8 @@ class RecordingSource(ClipSource):
         )
 
     def frames(self) -> FrameReader:
+        from ttczoo.data.dataset import RecordingFrames
+
         return RecordingFrames(self.recordings())
 
     def target_stats(self, rule: WindowRule) -> tuple[float, float]:
@@ -275,10 +291,13 @@ class Recordings(RecordingSource):
 
     path: str
 
+    def check(self) -> None:
+        self.recordings()
+
     def recording_paths(self) -> list[Path]:
         paths = find_recordings(self.path)
         if not paths:
-            raise RecordingError(f"no finished recordings under {self.path}")
+            raise RecordingError(f"no finished recordings under {self.path}", hint=_NONE_HINT)
         return paths
 
     def describe(self) -> str:
@@ -309,6 +328,9 @@ class Videos(RecordingSource):
     source_fps: float | None = None
     store_size: int = 112
     allow_truncated: bool = False
+
+    def check(self) -> None:
+        check_video_sources(self.path)
 
     def prepare(self) -> None:
         self.recording_paths()
@@ -368,6 +390,10 @@ class H5Windows(ClipSource):
     @property
     def paths(self) -> dict[str, Path]:
         return {s: Path(self.files[s]) for s in SPLITS if s in self.files}
+
+    def check(self) -> None:
+        for split in self.files:
+            self.info(split)
 
     def info(self, split: str) -> H5Info:
         path = self.paths[self._file_split(split)]

@@ -18,13 +18,19 @@ end), then written as one recording with RecordingWriter (atomic) under
 ``ttczoo_home()/videos/<key>/<name>``, the key hashing the source's size and mtime and the
 parameters, so a second use costs nothing. A source without labels gets all-zero labels and
 ``extra.labelled = False``: it serves ``predict`` only.
+
+Nothing half-made stays in the cache: one process ingests into it at a time (its lock), a
+failure (a truncated video, a full disk, Ctrl-C, SIGTERM) removes its spool and its folders, and
+what a killed run left (spools, temporary recordings, empty folders) is removed by the next.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
+import os
 import re
 import uuid
 import warnings
@@ -37,11 +43,15 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ttczoo.cache import ttczoo_home
+from ttczoo.data.errors import DataError
+from ttczoo.data.partial import exclusive, sigterm_as_exit
 from ttczoo.data.recordings import (
     Recording,
+    RecordingWriteError,
     RecordingWriter,
     is_complete_recording,
     read_label_csv,
+    remove_partial_recordings,
 )
 from ttczoo.task import FPS
 
@@ -50,6 +60,7 @@ __all__ = [
     "VIDEO_SUFFIXES",
     "VideoDecodeError",
     "VideoSource",
+    "check_video_sources",
     "find_video_sources",
     "image_files",
     "ingest_video",
@@ -63,10 +74,14 @@ IMAGE_FOLDER_LABELS = "labels.csv"
 DEFAULT_IMAGE_FPS = FPS
 INGEST_VERSION = 1
 _CHUNK = 256  # frames copied from the spool per step
+_SPOOL = ".spool-"
+_SOURCES_HINT = (
+    "give a video file (" + ", ".join(VIDEO_SUFFIXES) + "), a folder of images, or a folder of them"
+)
 
 
-class VideoDecodeError(ValueError):
-    """A video or image sequence could not be decoded to its end."""
+class VideoDecodeError(DataError):
+    """A video or image sequence that is none, or that cannot be decoded to its end."""
 
 
 @dataclass(frozen=True)
@@ -111,7 +126,7 @@ def find_video_sources(path: Path | str) -> list[VideoSource]:
     path = Path(path).expanduser().resolve()
     if path.is_file():
         if path.suffix.lower() not in VIDEO_SUFFIXES:
-            raise ValueError(f"{path}: not a video file (expected one of {VIDEO_SUFFIXES})")
+            raise VideoDecodeError(f"{path}: not a video file", hint=_SOURCES_HINT)
         return [_source(path)]
     if not path.is_dir():
         raise FileNotFoundError(f"videos {path} does not exist")
@@ -124,18 +139,47 @@ def find_video_sources(path: Path | str) -> list[VideoSource]:
         if (p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES) or (p.is_dir() and image_files(p))
     ]
     if not sources:
-        raise ValueError(
-            f"{path}: no videos ({', '.join(VIDEO_SUFFIXES)}) and no image folders found"
-        )
+        raise VideoDecodeError(f"{path}: no videos and no image folders found", hint=_SOURCES_HINT)
     names: dict[str, Path] = {}
     for s in sources:
         if s.name in names:
-            raise ValueError(
+            raise VideoDecodeError(
                 f"{path}: {names[s.name].name} and {s.path.name} share the name {s.name!r} "
                 "(and so a label CSV); rename one"
             )
         names[s.name] = s.path
     return sources
+
+
+def check_video_sources(path: Path | str) -> list[VideoSource]:
+    """The sources under ``path``, each checked without decoding it: videos open, label CSVs
+    read (what fails here would fail ingestion, which decodes everything first)."""
+    sources = find_video_sources(path)
+    for source in sources:
+        if source.labels is not None:
+            read_label_csv(source.labels)
+        if not source.is_image_folder:
+            capture = _capture(source.path)
+            opened = capture.isOpened()
+            capture.release()
+            if not opened:
+                raise _unopenable(source)
+    return sources
+
+
+def _capture(path: Path) -> cv2.VideoCapture:
+    # FFmpeg's own report of a broken file ("moov atom not found") says less than the error
+    # raised for it, and comes before it; a user's OPENCV_FFMPEG_LOGLEVEL wins.
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET
+    return cv2.VideoCapture(str(path))
+
+
+def _unopenable(source: VideoSource) -> VideoDecodeError:
+    return VideoDecodeError(
+        f"{source.path}: OpenCV cannot open it (not a video, an unsupported codec, or "
+        "truncated); decoding stopped at frame 0",
+        hint="play it to check it; re-encode it (e.g. ffmpeg -i IN -c:v libx264 OUT.mp4)",
+    )
 
 
 def _decode(source: VideoSource) -> tuple[Iterator[np.ndarray], float, int]:
@@ -151,12 +195,9 @@ def _decode(source: VideoSource) -> tuple[Iterator[np.ndarray], float, int]:
                 yield cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
         return images(), 0.0, len(files)
-    capture = cv2.VideoCapture(str(source.path))
+    capture = _capture(source.path)
     if not capture.isOpened():
-        raise VideoDecodeError(
-            f"{source.path}: OpenCV cannot open it (not a video, an unsupported codec, or "
-            "truncated); decoding stopped at frame 0"
-        )
+        raise _unopenable(source)
     fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
     declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
 
@@ -226,6 +267,7 @@ def ingest_video(
         VideoDecodeError: the video cannot be opened or stops before its declared end (the
             error names the file and the frame), unless `allow_truncated`.
         ValueError: a label CSV whose frame count differs from the decoded frames.
+        RecordingWriteError: writing failed (a full disk): the step is named.
     """
     if not isinstance(source, VideoSource):
         source = _source(Path(source))
@@ -236,16 +278,41 @@ def ingest_video(
     dest = _cache_dir(source, params, Path(root) if root is not None else None)
     if is_complete_recording(dest):
         return dest
+    cache = dest.parent.parent
+    with exclusive(cache), sigterm_as_exit():
+        if is_complete_recording(dest):  # another process ingested it while we waited
+            return dest
+        _remove_stale(cache)
+        try:
+            _ingest(source, dest, cache, fps, store_size, source_fps, allow_truncated)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                dest.parent.rmdir()  # only when empty: a key folder holds nothing half-made
+            raise
+    return dest
+
+
+def _remove_stale(cache: Path) -> None:
+    """What killed ingestions left in ``cache`` (whose lock we hold): spools, temporary
+    recordings, key folders left empty."""
+    for spool in cache.glob(f"{_SPOOL}*"):
+        spool.unlink(missing_ok=True)
+    for key in (p for p in cache.iterdir() if p.is_dir()):
+        remove_partial_recordings(key)
+        with contextlib.suppress(OSError):
+            key.rmdir()  # only when empty
+
+
+def _ingest(source, dest, cache, fps, store_size, source_fps, allow_truncated) -> None:
+    labels = read_label_csv(source.labels) if source.labels is not None else None
     frames, container_fps, declared = _decode(source)
     rate = source_fps or (DEFAULT_IMAGE_FPS if source.is_image_folder else container_fps)
     if not rate or rate <= 0:
-        raise ValueError(
-            f"{source.path}: the container gives no frame rate; give it as source_fps "
-            "(--data.source.source_fps)"
+        raise VideoDecodeError(
+            f"{source.path}: the container gives no frame rate",
+            hint="give it as source_fps (--data.source.source_fps)",
         )
-    labels = read_label_csv(source.labels) if source.labels is not None else None
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    spool = dest.parent / f".spool-{uuid.uuid4().hex[:8]}.u8"
+    spool = cache / f"{_SPOOL}{uuid.uuid4().hex[:8]}.u8"
     try:
         picked, decoded, error = _spool(frames, spool, rate / fps, store_size, source, declared)
         truncated = error is not None or (declared > 0 and decoded < declared)
@@ -259,8 +326,9 @@ def ingest_video(
             raise VideoDecodeError(f"{where}; no frame could be read")
         if truncated and not allow_truncated:
             raise VideoDecodeError(
-                f"{where}; the file is truncated or corrupt (allow_truncated keeps the "
-                f"{decoded} decoded frames)"
+                f"{where}; the file is truncated or corrupt",
+                hint=f"copy or re-encode it again; allow_truncated: true "
+                f"(--data.source.allow_truncated true) keeps its {decoded} decoded frames",
             )
         if truncated:
             warnings.warn(f"{where}; keeping the {decoded} decoded frames", stacklevel=2)
@@ -268,7 +336,6 @@ def ingest_video(
         _write(dest, spool, len(picked), store_size, fps, near, dist, source, rate, decoded)
     finally:
         spool.unlink(missing_ok=True)
-    return dest
 
 
 def _spool(frames, spool, ratio, size, source, declared):
@@ -276,7 +343,7 @@ def _spool(frames, spool, ratio, size, source, declared):
     picked: list[int] = []  # source frame of each output frame
     decoded, error, next_j = 0, None, 0
     bar = tqdm(total=declared or None, desc=source.name, unit="frame", leave=False)
-    with open(spool, "wb") as out, bar:
+    with _spool_file(spool, source) as out, bar:
         try:
             for i, frame in enumerate(frames):
                 decoded = i + 1
@@ -293,16 +360,31 @@ def _spool(frames, spool, ratio, size, source, declared):
     return picked, decoded, error
 
 
+@contextlib.contextmanager
+def _spool_file(spool: Path, source: VideoSource):
+    """``spool`` open for writing; a failed write (a full disk) names the video and the spool."""
+    try:
+        with open(spool, "wb") as out:
+            yield out
+    except OSError as e:
+        raise RecordingWriteError(
+            e.errno,
+            f"{source.path}: writing its decoded frames to {spool} failed: {e.strerror or e}; "
+            "nothing was written",
+        ) from e
+
+
 def _resampled_labels(labels, source, decoded, truncated, picked):
     if labels is None:
         return np.zeros(len(picked), dtype=np.uint8), None
     near, dist = labels
     count_ok = len(near) >= decoded if truncated else len(near) == decoded
     if not count_ok:
-        raise ValueError(
+        raise VideoDecodeError(
             f"{source.labels}: {len(near)} labelled frames but {source.path} has {decoded} "
-            "decoded frames (labels are indexed by source frame: one row per frame of the "
-            "video or image of the folder)"
+            "decoded frames",
+            hint="labels are indexed by source frame: one row per frame of the video or image "
+            "of the folder",
         )
     return near[picked], (dist[picked] if dist is not None else None)
 
@@ -336,8 +418,11 @@ def ingest_videos(
     allow_truncated: bool = False,
     root: Path | str | None = None,
 ) -> list[Path]:
-    """Ingest every source under `path` (see :func:`find_video_sources`); recording folders."""
-    sources = find_video_sources(path)
+    """Ingest every source under `path` (see :func:`find_video_sources`); recording folders.
+
+    Every source is checked (:func:`check_video_sources`) before the first is decoded.
+    """
+    sources = check_video_sources(path)
     return [
         ingest_video(
             s,

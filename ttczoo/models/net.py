@@ -1,7 +1,12 @@
 """TTCNet: backbone -> fuser -> head, and ``create_model`` that wires parts by registry name.
 
     clip uint8 (B,T,3,H,W) --preprocess--> (B,T,C,H',W') --backbone--> (B,T',C',h,w)
-      --fuser--> (B,D) --head--> prediction (B,K) --seconds--> ttc_s (B,)
+      --fuser--> (B,D) --head--> prediction (B,K) --seconds--> ttc_s (B,) in [0, horizon_s]
+
+One prediction rule everywhere: :meth:`TTCNet.seconds` clamps to ``[0, horizon_s]`` as the
+Lightning module's metrics, ``predict``, ``stream`` and the zoo's published figures do
+(:func:`~ttczoo.models.forecast.seconds_in_horizon`), and :meth:`TTCNet.predict_seconds` always
+runs in eval mode, so the same clip gives the same seconds from Python and from the CLI.
 
 The default assembly, ``create_model("vgg16", "concat", "regression", num_frames=6)``, is the
 multi-stream VGG-16 of Manglik et al. (IROS 2019), 24,426,321 parameters. The net is a plain
@@ -18,6 +23,7 @@ import torch
 from torch import Tensor, nn
 
 from ttczoo.models.backbones.base import Backbone
+from ttczoo.models.forecast import seconds_in_horizon
 from ttczoo.models.heads import Head
 from ttczoo.models.parts import BACKBONES, FUSERS, HEADS
 from ttczoo.models.spec import InputSpec
@@ -45,6 +51,8 @@ class TTCNet(nn.Module):
             so it travels with state dicts and checkpoints. A head that keeps its own copy
             (``bins``: ``head.target_mean``) gets the same value from ``create_model``, and
             ``load_state_dict`` restores both.
+        horizon_s: The task's horizon; :meth:`seconds` clamps to ``[0, horizon_s]`` (a forecast
+            past it means "not within it"). A setting, not a weight: ``create_model`` takes it.
     """
 
     target_mean: Tensor
@@ -57,14 +65,18 @@ class TTCNet(nn.Module):
         *,
         num_frames: int,
         target_mean: float = 0.0,
+        horizon_s: float = HORIZON_S,
     ) -> None:
         super().__init__()
         if num_frames < 1:
             raise ValueError(f"num_frames must be >= 1, got {num_frames}")
+        if not horizon_s > 0:
+            raise ValueError(f"horizon_s must be > 0 seconds, got {horizon_s}")
         self.backbone = backbone
         self.fuser = fuser
         self.head = head
         self.num_frames = num_frames
+        self.horizon_s = float(horizon_s)
         self.register_buffer(
             "target_mean", torch.tensor(float(target_mean), dtype=torch.float32), persistent=True
         )
@@ -101,8 +113,10 @@ class TTCNet(nn.Module):
         return self.head(self.fuser(self.backbone(clip)))
 
     def seconds(self, prediction: Tensor) -> Tensor:
-        """Time to near-collision in seconds ``(B,)`` from a prediction of :meth:`forward`."""
-        return self.head.seconds(prediction) + self.target_mean
+        """Time to near-collision in seconds ``(B,)`` from a prediction of :meth:`forward`,
+        clamped to ``[0, horizon_s]``: the rule of every figure ttczoo reports (the head's raw
+        point estimate is ``head.seconds(prediction) + target_mean``)."""
+        return seconds_in_horizon(self.head, prediction, self.target_mean, self.horizon_s)
 
     def load_weights(self, weights: str | Path | Mapping[str, Tensor]) -> LoadReport:
         """Load weights of the whole net; they must fit its architecture exactly.
@@ -136,10 +150,23 @@ class TTCNet(nn.Module):
         if isinstance(head_mean, Tensor):
             head_mean.fill_(float(target_mean))
 
-    @torch.no_grad()
     def predict_seconds(self, clip: Tensor) -> Tensor:
-        """``seconds(forward(clip))``, without gradients; call ``eval()`` first for inference."""
-        return self.seconds(self(clip))
+        """Seconds ``(B,)`` in ``[0, horizon_s]`` for a clip: ``seconds(forward(clip))`` in eval
+        mode and without gradients, whatever mode the net is in.
+
+        A net fresh from ``create_model`` is in training mode (as any ``nn.Module``), where
+        BatchNorm would use, and update, the batch's statistics and dropout would drop; here
+        every module is in eval mode for the call and gets its own mode back afterwards, so
+        repeated calls give the same seconds as ``python -m ttczoo predict`` does.
+        """
+        modes = [(m, m.training) for m in self.modules()]
+        self.eval()
+        try:
+            with torch.no_grad():
+                return self.seconds(self(clip))
+        finally:
+            for module, training in modes:  # each its own: a frozen part stays in eval
+                module.training = training
 
 
 def create_model(
@@ -168,7 +195,12 @@ def create_model(
         head_args: Keyword arguments of the head, besides the wired ``in_features`` (and
             ``target_mean`` and ``horizon_s``, for a head whose factory takes them).
         target_mean: Training mean of ``ttc_s`` in seconds (see :meth:`TTCNet.set_target_mean`).
-        horizon_s: The task's horizon, for heads that size themselves by it (``bins``).
+        horizon_s: The task's horizon: :meth:`TTCNet.seconds` clamps to it, and heads that size
+            themselves by it (``bins``) cover it.
+
+    Returns:
+        The net in training mode, like any ``nn.Module``; :meth:`TTCNet.predict_seconds` runs
+        in eval mode by itself (``ttczoo.zoo.load`` returns a net in eval mode).
 
     Raises:
         UnknownPartError: For an unregistered name (the message lists the registered ones).
@@ -190,7 +222,14 @@ def create_model(
         _wired={"target_mean": target_mean, "horizon_s": horizon_s},
         **(head_args or {}),
     )
-    return TTCNet(net_backbone, net_fuser, net_head, num_frames=num_frames, target_mean=target_mean)
+    return TTCNet(
+        net_backbone,
+        net_fuser,
+        net_head,
+        num_frames=num_frames,
+        target_mean=target_mean,
+        horizon_s=horizon_s,
+    )
 
 
 def list_models() -> dict[str, list[str]]:

@@ -4,7 +4,10 @@ Every ``pretrained=`` of a backbone, every converter of published weights and ev
 goes through here, so all of them read files the same way (no pickled modules:
 ``torch.load(weights_only=True)``, safetensors, or Keras 2 HDF5; nothing downloaded) and fail
 the same way: a missing file names the path, a tensor of the wrong shape names the key, the
-expected and the found shape, and keys that do not fit are listed by name.
+expected and the found shape, and keys that do not fit are listed by name. A torch file that
+holds anything beyond tensors and plain values is refused unread (:class:`UnsafeFileError`);
+there is no switch to unpickle it. Weights are written the same way too: atomically
+(:func:`write_weights`), so a full disk leaves no half file.
 
     reference ──resolve_weights──► file ──read_weights──► {key: tensor}
         ──layout.convert (a published format) / ignore / drop──► module keys
@@ -19,7 +22,10 @@ package never imports what lies above it.
 from __future__ import annotations
 
 import argparse
+import os
 import pathlib
+import pickle
+import re
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -34,13 +40,19 @@ from ttczoo.registry import WEIGHT_SOURCES
 __all__ = [
     "WEIGHT_SOURCES",
     "LoadReport",
+    "NotATorchFileError",
+    "UnsafeFileError",
     "WeightLayout",
     "check_state",
+    "describe_os_error",
     "load_weights",
+    "read_torch_file",
     "read_weights",
     "resolve_weights",
     "unwrap_state_dict",
     "weights_format",
+    "write_atomically",
+    "write_weights",
 ]
 
 # Wrappers that training scripts put around a state dict (timm's train.py, Lightning, ...).
@@ -59,6 +71,20 @@ _SAFE_GLOBALS = (
 )
 # Keys listed in a message before "and N more".
 _SHOWN = 8
+# torch's weights-only unpickler names the callable it refused in this phrase.
+_REFUSED_GLOBAL = re.compile(r"GLOBAL (\S+) was not an allowed global")
+
+
+class UnsafeFileError(ValueError):
+    """A file that would run code if it were unpickled: refused, and nothing of it was run."""
+
+
+class NotATorchFileError(ValueError):
+    """A file ``torch.load`` cannot read: ``problem`` says how (truncated, another format)."""
+
+    def __init__(self, message: str, problem: str) -> None:
+        super().__init__(message)
+        self.problem = problem
 
 
 class LoadReport(NamedTuple):
@@ -164,14 +190,115 @@ def read_weights(path: str | Path, *, what: str = "model") -> dict[str, Tensor]:
     elif fmt == "hdf5":
         state = _read_keras_h5(path)
     else:
-        try:
-            with torch.serialization.safe_globals(list(_SAFE_GLOBALS)):
-                state = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as e:  # noqa: BLE001 - a corrupt pickle or zip raises anything
-            raise ValueError(
-                f"{path}: cannot be read as {what} weights ({type(e).__name__}: {e})"
-            ) from None
+        state = read_torch_file(path, what=f"{what} weights")
     return unwrap_state_dict(state, source=str(path))
+
+
+def read_torch_file(path: str | Path, *, what: str = "a torch file") -> object:
+    """What a ``torch.save`` file holds, read with ``torch.load(weights_only=True)``: tensors,
+    containers, plain values and the few harmless objects training scripts save beside them
+    (argument namespaces, paths). Nothing else is unpickled, so nothing in the file runs.
+
+    Args:
+        path: The file (zip or legacy torch format).
+        what: What the file should be, for messages (``"a checkpoint"``, ``"VGG-16 weights"``).
+
+    Raises:
+        UnsafeFileError: The file holds other Python objects (named), which would run code
+            of the file's choosing if unpickled.
+        NotATorchFileError: The file is not a torch file: truncated, empty, or another format.
+    """
+    path = Path(path)
+    try:
+        # A plain pickle makes torch warn about its protocol before refusing it: say it once.
+        with torch.serialization.safe_globals(list(_SAFE_GLOBALS)), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Detected pickle protocol", UserWarning)
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        refused = _REFUSED_GLOBAL.search(str(e))
+        if refused is not None:
+            raise UnsafeFileError(
+                f"{path}: refused: it holds a Python object ({refused.group(1)}) that would run "
+                "code if it were unpickled; ttczoo reads only tensors and plain values from a "
+                "torch file, so nothing of it was unpickled"
+            ) from None
+        problem = "not a torch file (a pickle of another kind, left unread)"
+    except EOFError:
+        problem = "empty, or cut off"
+    except RuntimeError as e:  # the zip reader: "failed finding central directory"
+        problem = "truncated: its zip archive is incomplete" if "zip" in str(e) else _first_line(e)
+    except OSError as e:
+        problem = describe_os_error(e)
+    except Exception:  # noqa: BLE001 - bytes read as pickle opcodes fail in any way
+        problem = "not a torch file (text, or another format)"
+    raise NotATorchFileError(f"{path}: cannot be read as {what}: {problem}", problem) from None
+
+
+def _first_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0].split(". ")[0] if text else type(error).__name__
+
+
+def write_atomically(path: str | Path, write: Callable[[Path], object], *, what: str) -> Path:
+    """Have ``write(tmp)`` fill a temporary file beside ``path``, then rename it onto ``path``:
+    ``path`` is never half-written, and after a failure (a full disk) it is as it was.
+
+    Raises:
+        OSError: The write or the rename failed (the message names ``path`` and says that it is
+            unchanged); the temporary file is removed.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        raise OSError(
+            e.errno,
+            f"writing {what} {path} failed: {e.strerror or e}; "
+            + ("the previous file is unchanged" if path.exists() else "nothing was written"),
+        ) from e
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def describe_os_error(error: OSError) -> str:
+    """An ``OSError`` as one line without its ``[Errno N]`` prefix, naming its file."""
+    text = error.strerror or str(error)
+    if error.filename is not None and str(error.filename) not in text:
+        text += f": {error.filename}"
+    return text
+
+
+def write_weights(
+    state: Mapping[str, Tensor],
+    path: str | Path,
+    metadata: dict[str, str] | None = None,
+    *,
+    safetensors: bool | None = None,
+) -> Path:
+    """Write a state dict atomically (:func:`write_atomically`) as safetensors or as a
+    ``torch.save`` file (``safetensors=None``: by the suffix, ``.safetensors`` or not).
+
+    Keep ``metadata`` (safetensors only) to one key: safetensors writes several in no fixed
+    order, and the same weights would then hash differently from one write to the next.
+    """
+    tensors = {k: v.detach().contiguous().cpu() for k, v in state.items()}
+    if safetensors is None:
+        safetensors = Path(path).suffix.lower() == ".safetensors"
+
+    def write(tmp: Path) -> None:
+        if safetensors:
+            from safetensors.torch import save_file
+
+            save_file(tensors, str(tmp), metadata)
+        else:
+            torch.save(tensors, tmp)
+        tmp.chmod(0o644)
+
+    return write_atomically(path, write, what="weights")
 
 
 def unwrap_state_dict(obj: object, *, source: str = "state dict") -> dict[str, Tensor]:

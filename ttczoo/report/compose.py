@@ -17,6 +17,8 @@ from ttczoo.report.runs import (
     SUMMARY_FILE,
     Run,
     check_comparable,
+    check_out_dir,
+    data_field,
     load_runs,
     read_errors,
     summary_json,
@@ -88,11 +90,12 @@ def bootstrap_rows(
     used = {n for n, _ in usable}
     notes = [f"{n}: no predictions, no bootstrap" for n, _ in named if n not in used]
     errors = {name: _window_errors(row) for name, row in usable}
+    field = data_field([run for r in rows for run in r.runs])
     results = []
     for i, (a, row_a) in enumerate(usable):
         for b, row_b in usable[i + 1 :]:
-            data_a = {run.data for run in row_a.runs}
-            if data_a != {run.data for run in row_b.runs}:
+            data_a = {getattr(run, field) for run in row_a.runs}
+            if data_a != {getattr(run, field) for run in row_b.runs}:
                 notes.append(f"{a} and {b}: different data, no bootstrap")
                 continue
             try:
@@ -124,11 +127,13 @@ def write_report(
         seed: the bootstrap's seed.
         allow_mixed_data: go on when runs differ in data or split (no bootstrap across them).
     """
+    inputs = list(inputs)
+    check_out_dir([i for i in inputs if not isinstance(i, Run)], out_dir)
     runs, notes = _runs(inputs, allow_mixed_data)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     rows = group_rows(runs)
     tables: list[Table] = build_tables(runs)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     files = []
     for t in tables:
         files += [

@@ -12,7 +12,14 @@ from pathlib import Path
 import numpy as np
 
 from ttczoo.plots import BASELINE_COLOUR, DPI
-from ttczoo.report.tables import CONSTANT, Row, bucket_labels, display_names, table_i_series
+from ttczoo.report.tables import (
+    CONSTANT,
+    Row,
+    bucket_labels,
+    data_sets,
+    display_names,
+    table_i_series,
+)
 
 __all__ = ["plot_buckets", "plot_frames"]
 
@@ -28,8 +35,7 @@ def _figure(width: float, height: float):
 
 
 def _subtitle(rows: Sequence[Row]) -> str:
-    data = dict.fromkeys(f"{run.split} split of {run.data}" for r in rows for run in r.runs)
-    return "; ".join(data)
+    return "; ".join(data_sets([run for r in rows for run in r.runs]))
 
 
 def plot_frames(rows: Sequence[Row], png_path: str | Path) -> Path:
@@ -77,7 +83,8 @@ def plot_frames(rows: Sequence[Row], png_path: str | Path) -> Path:
 
 
 def plot_buckets(rows: Sequence[Row], png_path: str | Path) -> Path:
-    """Table III: grouped bars, the MAE of each row per bucket of the true TTC (constant grey)."""
+    """Table III: grouped bars, the MAE of each row per bucket of the true TTC (constant grey);
+    a bucket without windows has no bar but "n=0" where its bar would be."""
     labels = bucket_labels(next(r for r in rows if r.runs).runs[0])
     names = display_names(rows)
     k, n = len(labels), len(rows)
@@ -86,14 +93,18 @@ def plot_buckets(rows: Sequence[Row], png_path: str | Path) -> Path:
     colours = iter(PALETTE[i % len(PALETTE)] for i in range(n))
     for i, (name, r) in enumerate(zip(names, rows)):
         maes = np.array([r.metrics[f"mae_{b}"] for b in labels])
-        baseline = r.label == CONSTANT or not r.runs
+        at, drawn = x + (i - (n - 1) / 2) * width, np.isfinite(maes)
+        colour = BASELINE_COLOUR if r.label == CONSTANT or not r.runs else next(colours)
         ax.bar(
-            x + (i - (n - 1) / 2) * width,
-            np.nan_to_num(maes),
+            at[drawn],
+            maes[drawn],
             width,
             label=f"{name} (all: {r.metrics['mae']:.3f} s)",
-            color=BASELINE_COLOUR if baseline else next(colours),
+            color=colour,
         )
+        for where, b in zip(at[~drawn], np.asarray(labels)[~drawn]):
+            text = "n=0" if r.metrics.get(f"count_{b}", 0) == 0 else "no MAE"
+            ax.text(where, 0, text, ha="center", va="bottom", rotation=90, fontsize=7, color=colour)
     counts = [int(rows[0].metrics[f"count_{b}"]) for b in labels]
     ax.set_xticks(x, [f"{b}\nn={c}" for b, c in zip(labels, counts)])
     ax.set_xlabel(f"true TTC bucket (s); n: windows of {names[0]}")

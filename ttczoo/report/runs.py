@@ -2,7 +2,8 @@
 
 An input is a run folder (``test_metrics.json``, written by ``test`` or ``fit --test_after_fit
 true``, beside ``test_predictions.csv``), a sweep folder (``sweep.json`` of ``python -m ttczoo
-sweep``), a ``runs.json`` summary a previous report wrote (no predictions), or any other folder:
+sweep``), a ``runs.json`` summary a previous report wrote (no predictions; a folder holding one
+is read as a summary only when it is neither a run nor a sweep folder), or any other folder:
 every run and sweep folder below it. ``LABEL=PATH`` names the runs under PATH.
 """
 
@@ -24,6 +25,8 @@ __all__ = [
     "SWEEP_FILE",
     "Run",
     "check_comparable",
+    "check_out_dir",
+    "data_field",
     "load_runs",
     "parse_input",
     "read_errors",
@@ -46,8 +49,9 @@ REQUIRED = (
     "model",
     "constant",
 )
-#: What must agree between runs of one report, and whether --allow_mixed_data lets it differ.
-COMPARED = (("data", True), ("split", True), ("horizon_s", False), ("bucket_edges", False))
+#: What must agree between runs of one report besides the data (:func:`data_field`), and
+#: whether --allow_mixed_data lets it differ.
+COMPARED = (("split", True), ("horizon_s", False), ("bucket_edges", False))
 
 
 @dataclass(frozen=True)
@@ -55,7 +59,10 @@ class Run:
     """One tested run: its label in the report and its ``test_metrics.json`` (nulls as NaN).
 
     ``source`` is the run folder as given (or as the summary recorded it); ``predictions`` the
-    per-window CSV, None when there is none (a summary's runs).
+    per-window CSV, None when there is none (a summary's runs). ``data`` describes the test
+    data for captions; ``data_id`` (None from older writers) is its identity: a digest of the
+    source's kind and content settings without paths, the split, the test recordings' names and
+    the window rule. ``checkpoint`` is the tested checkpoint (None: a baseline).
     """
 
     label: str
@@ -71,6 +78,8 @@ class Run:
     architecture: dict | None
     source: str
     predictions: Path | None = None
+    data_id: str | None = None
+    checkpoint: str | None = None
 
     def to_json(self) -> dict:
         """The summary record: everything the tables read, NaN as null."""
@@ -80,10 +89,12 @@ class Run:
             "num_frames": self.num_frames,
             "seed": self.seed,
             "data": self.data,
+            "data_id": self.data_id,
             "split": self.split,
             "horizon_s": self.horizon_s,
             "bucket_edges": list(self.bucket_edges),
             "architecture": self.architecture,
+            "checkpoint": self.checkpoint,
             "model": _nulls(self.model),
             "constant": _nulls(self.constant),
             "run": self.source,
@@ -122,6 +133,8 @@ def _record(doc: dict, where: str, *, label: str, source: str, predictions: Path
             architecture=doc.get("architecture"),
             source=source,
             predictions=predictions,
+            data_id=None if doc.get("data_id") is None else str(doc["data_id"]),
+            checkpoint=None if doc.get("checkpoint") is None else str(doc["checkpoint"]),
         )
     except (TypeError, ValueError) as e:
         raise ValueError(f"{where}: {e}") from None
@@ -227,11 +240,20 @@ def summary_json(runs: Sequence[Run]) -> str:
     return json.dumps(doc, indent=2, allow_nan=False) + "\n"
 
 
+def _kind(folder: Path) -> str:
+    """``sweep``, ``run``, ``summary`` (a report's folder) or ``folder``, in that order."""
+    for kind, name in (("sweep", SWEEP_FILE), ("run", METRICS_FILE), ("summary", SUMMARY_FILE)):
+        if (folder / name).is_file():
+            return kind
+    return "folder"
+
+
 def _below(folder: Path, label: str | None) -> tuple[list[Run], list[str]]:
     """Every run and sweep folder at or below ``folder`` (sorted; hidden folders skipped)."""
-    if (folder / SWEEP_FILE).is_file():
+    kind = _kind(folder)
+    if kind == "sweep":
         return read_sweep(folder, label=label)
-    if (folder / METRICS_FILE).is_file():
+    if kind == "run":
         return [read_run(folder, label=label)], []
     runs, notes = [], []
     for child in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
@@ -261,7 +283,7 @@ def read_input(text: str) -> tuple[list[Run], list[str]]:
         if path.name == METRICS_FILE:
             return [read_run(path.parent, label=label)], []
         return read_summary(path, label=label), []
-    if (path / SUMMARY_FILE).is_file() and not (path / METRICS_FILE).is_file():
+    if _kind(path) == "summary":
         return read_summary(path / SUMMARY_FILE, label=label), []
     runs, notes = _below(path, label)
     if not runs:
@@ -269,24 +291,47 @@ def read_input(text: str) -> tuple[list[Run], list[str]]:
     return runs, notes
 
 
-def check_comparable(runs: Sequence[Run], *, allow_mixed_data: bool = False) -> list[str]:
-    """Raise ValueError naming two runs that differ in data, split, horizon or bucket edges, or
-    that share a label, frames and seed; with ``allow_mixed_data`` a data or split difference
-    is a note instead (the bucket edges and horizon are the tables' columns: always checked)."""
-    notes, first, seen = [], runs[0], {}
-    for run in runs:
-        key = (run.label, run.num_frames, run.seed)
-        if key in seen:
+def check_out_dir(inputs: Iterable[str | Path], out_dir: str | Path) -> None:
+    """Raise ValueError when the report folder ``out_dir`` is an input folder (a summary's
+    folder aside: it is read before it is rewritten) or lies inside a run or sweep folder
+    given as input (``PATH``, ``LABEL=PATH`` or a run's ``test_metrics.json``)."""
+    out = Path(out_dir).resolve()
+    for text in inputs:
+        _, path = parse_input(str(text))
+        folder = path.parent if path.is_file() and path.name == METRICS_FILE else path
+        if not folder.is_dir():
+            continue  # a runs.json, or nothing (reading it says so)
+        kind, where = _kind(folder), folder.resolve()
+        if kind in ("sweep", "run") and (out == where or where in out.parents):
+            inside = "is" if out == where else "is inside"
             raise ValueError(
-                f"runs {seen[key].source} and {run.source} are both {run.label!r}, "
-                f"{run.num_frames} frames, seed {run.seed}: give them labels (LABEL=PATH)"
+                f"--out {out_dir} {inside} the {kind} folder {folder} given as input; "
+                "choose another --out"
             )
-        seen[key] = run
-        for name, may_differ in COMPARED:
+        if out == where and kind != "summary":
+            raise ValueError(f"--out {out_dir} is the input {folder}; choose another --out")
+
+
+def data_field(runs: Sequence[Run]) -> str:
+    """The field that tells whether runs tested the same data: ``data_id`` when every run has
+    one (no paths in it; the split settings and window rule are), else ``data``."""
+    return "data_id" if all(run.data_id for run in runs) else "data"
+
+
+def check_comparable(runs: Sequence[Run], *, allow_mixed_data: bool = False) -> list[str]:
+    """Raise ValueError naming two runs that differ in data (:func:`data_field`), split,
+    horizon or bucket edges; with ``allow_mixed_data`` a data or split difference is a note
+    instead (the bucket edges and horizon are the tables' columns: always checked)."""
+    notes, first = [], runs[0]
+    compared = ((data_field(runs), True), *COMPARED)
+    for run in runs:
+        for name, may_differ in compared:
             a, b = getattr(first, name), getattr(run, name)
             if a == b:
                 continue
             message = f"runs {first.source} and {run.source} differ in {name}: {a!r} vs {b!r}"
+            if name == "data_id":
+                message += f" (data {first.data!r} vs {run.data!r})"
             if not (may_differ and allow_mixed_data):
                 hint = " (--allow_mixed_data true to go on)" if may_differ else ""
                 raise ValueError(message + hint)

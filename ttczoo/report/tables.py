@@ -1,6 +1,7 @@
 """The paper's Tables I-III (and the bootstrap's) from runs, as Markdown and CSV.
 
-Runs with the same label and frames are one :class:`Row`: the mean of their metrics over seeds.
+Runs with the same label and frames are one :class:`Row`: the mean of their metrics over seeds
+(:func:`check_groups` refuses runs that are not seeds of one model).
 Markdown cells round to 3 decimals; CSV cells keep 6. Nothing here reads a file or depends on
 where the runs came from, so a ``runs.json`` renders byte for byte as the run folders did.
 """
@@ -16,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ttczoo.report.bootstrap import Bootstrap
-from ttczoo.report.runs import Run
+from ttczoo.report.runs import Run, data_field
 
 __all__ = [
     "CONSTANT",
@@ -26,7 +27,9 @@ __all__ = [
     "bootstrap_table",
     "bucket_labels",
     "build_tables",
+    "check_groups",
     "constant_row",
+    "data_sets",
     "display_names",
     "group_rows",
     "table_i_series",
@@ -95,8 +98,52 @@ def _mean(values: Sequence[float]) -> float:
     return float(np.mean(values)) if len(values) else math.nan
 
 
+def _architecture_difference(a: dict | None, b: dict | None) -> str | None:
+    """Where two runs' architectures differ other than in their frames, or None."""
+    if a is None or b is None:
+        return None if a is b else "one has none (a baseline)"
+    keys = sorted({*a, *b} - {"num_frames"})
+    key = next((k for k in keys if a.get(k, ...) != b.get(k, ...)), None)
+    return None if key is None else f"{key}: {a.get(key)!r} vs {b.get(key)!r}"
+
+
+def check_groups(runs: Sequence[Run]) -> None:
+    """Raise ValueError naming two runs that a label would wrongly put together.
+
+    Runs of one label (a row, or a Table I series) must have one architecture but for the
+    frames; the runs of one row (label and frames) are seeds of one model: distinct, non-null
+    seeds and not the same checkpoint.
+    """
+    first: dict[str, Run] = {}
+    rows: dict[tuple[str, int], list[Run]] = {}
+    hint = "give them labels (LABEL=PATH)"
+    for run in runs:
+        other = first.setdefault(run.label, run)
+        differ = _architecture_difference(other.architecture, run.architecture)
+        if differ:
+            raise ValueError(
+                f"runs {other.source} and {run.source} are both {run.label!r} but their "
+                f"architectures differ ({differ}): {hint}"
+            )
+        for other in rows.setdefault((run.label, run.num_frames), []):
+            where = f"runs {other.source} and {run.source}"
+            if run.checkpoint is not None and run.checkpoint == other.checkpoint:
+                raise ValueError(
+                    f"{where} both test {run.checkpoint}: one model tested twice is not two "
+                    f"seeds; {hint}"
+                )
+            if run.seed is None or other.seed is None or run.seed == other.seed:
+                raise ValueError(
+                    f"{where} are both {run.label!r}, {run.num_frames} frames, with seeds "
+                    f"{other.seed} and {run.seed}: not two seeds of one model; {hint}"
+                )
+        rows[(run.label, run.num_frames)].append(run)
+
+
 def group_rows(runs: Sequence[Run]) -> list[Row]:
-    """One row per (label, frames), in the order the runs first give them."""
+    """One row per (label, frames), in the order the runs first give them (:func:`check_groups`
+    first)."""
+    check_groups(runs)
     groups: dict[tuple[str, int], list[Run]] = {}
     for run in runs:
         groups.setdefault((run.label, run.num_frames), []).append(run)
@@ -140,7 +187,9 @@ def display_names(rows: Sequence[Row]) -> list[str]:
     counts: dict[str, int] = {}
     for r in rows:
         counts[r.label] = counts.get(r.label, 0) + 1
-    return [r.label if counts[r.label] == 1 else f"{r.label} ({r.num_frames} frames)" for r in rows]
+    return [
+        r.label if counts[r.label] == 1 else f"{r.label} ({_frames(r.num_frames)})" for r in rows
+    ]
 
 
 def table_i_series(rows: Sequence[Row]) -> list[str]:
@@ -172,10 +221,19 @@ def _pm(row: Row) -> str:
     return f"{_f3(row.metrics['mae'])} ± {_f3(row.metrics['std'])}"
 
 
+def data_sets(runs: Sequence[Run]) -> list[str]:
+    """'test split of DATA' for each distinct data of ``runs`` (:func:`data_field`; the first
+    run's ``data`` describes it), in order."""
+    field = data_field(runs)
+    sets: dict[tuple[str, str], str] = {}
+    for run in runs:
+        sets.setdefault((run.split, getattr(run, field)), f"{run.split} split of {run.data}")
+    return list(sets.values())
+
+
 def _data(rows: Sequence[Row]) -> str:
     """The caption's data: 'test split of DATA, N windows' (a range where the frames differ)."""
-    runs = [run for r in rows for run in r.runs]
-    sets = list(dict.fromkeys(f"{run.split} split of {run.data}" for run in runs))
+    sets = data_sets([run for r in rows for run in r.runs])
     windows = sorted({r.windows for r in rows})
     counted = (
         f"{windows[0]} windows" if len(windows) == 1 else f"{windows[0]}-{windows[-1]} windows"
@@ -262,7 +320,7 @@ def _with_constant(rows: Sequence[Row]) -> tuple[list[Row], str]:
     extra = constant_row(rows)
     if extra is None:
         return list(rows), "constant: the run labelled constant"
-    rule = f"{CONSTANT_ROW}: on the windows of {rows[0].label} ({extra.num_frames} frames)"
+    rule = f"{CONSTANT_ROW}: on the windows of {rows[0].label} ({_frames(extra.num_frames)})"
     return [*rows, extra], rule
 
 
@@ -374,7 +432,9 @@ def bootstrap_table(results: Sequence[Bootstrap], *, split: str, seed: int) -> T
     caption = (
         f"**Paired bootstrap.** MAE difference A − B (s) on the windows both have (same "
         f"recording and end frame), {draws} draws of the {split} recordings with replacement "
-        f"(seed {seed}); several seeds enter as their mean absolute error per window. "
+        f"(seed {seed}); several seeds enter as their mean absolute error per window. It "
+        "resamples test recordings only: the spread between seeds is not in these intervals "
+        "(see the ± over seeds in Tables I and II). "
         "SE: the difference's standard deviation over draws; 95% interval: its 2.5th-97.5th "
         "percentiles."
     )
@@ -408,3 +468,7 @@ def bootstrap_table(results: Sequence[Bootstrap], *, split: str, seed: int) -> T
         ),
         csv_rows=tuple(csv_rows),
     )
+
+
+def _frames(num_frames: int) -> str:
+    return f"{num_frames} frame" if num_frames == 1 else f"{num_frames} frames"

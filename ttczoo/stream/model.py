@@ -7,15 +7,12 @@ trained on.
 
 from __future__ import annotations
 
-import pickle
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from ttczoo.models import TTCNet, create_model
+from ttczoo.models.checkpoint import read_checkpoint
 from ttczoo.task import FPS, HORIZON_S
 
 __all__ = ["LoadedModel", "ModelLoadError", "load_model"]
@@ -98,24 +95,11 @@ def _from_zoo(name: str) -> LoadedModel:
 
 
 def _from_checkpoint(path: Path) -> LoadedModel:
-    if not zipfile.is_zipfile(path):
-        raise ModelLoadError(
-            f"{path}: not a readable ttczoo checkpoint (a .ckpt written by fit is a zip archive; "
-            "this file is not one: truncated, or another kind of file)"
-        )
     try:
-        # weights_only: a checkpoint is data; unpickling arbitrary objects would run code.
-        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as e:
-        raise ModelLoadError(
-            f"{path}: holds Python objects other than tensors and plain values, which ttczoo "
-            "does not unpickle (a checkpoint written by ttczoo fit has none)"
-        ) from e
-    except (zipfile.BadZipFile, RuntimeError, EOFError, OSError) as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise ModelLoadError(f"{path}: not a readable ttczoo checkpoint ({first})") from e
-    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
-        raise ModelLoadError(f"{path}: not a Lightning checkpoint (no 'state_dict')")
+        # Tensors and plain values only: unpickling arbitrary objects would run code.
+        checkpoint = read_checkpoint(path)
+    except (OSError, ValueError) as e:  # another format, truncated, or a pickle that runs code
+        raise ModelLoadError(str(e)) from e
     hparams: dict[str, Any] = dict(checkpoint.get("hyper_parameters") or {})
     data: dict[str, Any] = dict(checkpoint.get("datamodule_hyper_parameters") or {})
     if "backbone" not in hparams:

@@ -14,11 +14,14 @@ from __future__ import annotations
 import dataclasses
 import difflib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from ttczoo.data.dataset import FrameReader
 from ttczoo.data.sources import ClipSource, Split, WindowRule
 from ttczoo.data.windows import WindowIndex
 from ttczoo.world.synthetic import WORLD_VERSIONS, SyntheticWorld
+
+if TYPE_CHECKING:  # torch: not for world generation's worker processes
+    from ttczoo.data.dataset import FrameReader
 
 __all__ = ["BENCHMARKS", "Benchmark", "DataBenchmark", "benchmark_names", "get_benchmark"]
 

@@ -27,7 +27,15 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from ttczoo.cache import ttczoo_home
-from ttczoo.data.recordings import RecordingWriter, find_recordings, is_complete_recording
+from ttczoo.data.errors import DataError
+from ttczoo.data.partial import die_with_parent, exclusive, kill_workers, sigterm_as_exit
+from ttczoo.data.recordings import (
+    RecordingWriteError,
+    RecordingWriter,
+    find_recordings,
+    is_complete_recording,
+    remove_partial_recordings,
+)
 from ttczoo.data.sources import RecordingSource
 from ttczoo.task import FPS, HORIZON_S
 from ttczoo.world.frames import render_v3
@@ -317,21 +325,45 @@ class SyntheticWorld(RecordingSource):
         Returns at once when ``root/dataset.json`` marks a complete generation of this world;
         recordings already complete are kept (an interrupted generation resumes). ``workers``
         processes render in parallel (default: one per CPU, at most 8; 1 renders in-process).
+
+        Nothing half-made is left: one process generates into ``root`` at a time (a second
+        waits for the first and then finds the world made); an error, Ctrl-C or SIGTERM ends
+        the workers and removes their unfinished recordings; the workers die with their parent
+        however it ends (``kill -9`` too), and what a killed run left is removed by the next.
         """
         root = Path(root) if root is not None else self.default_root()
         names = [f"rec_{i:04d}" for i in range(self.num_recordings)]
-        marker = root / MARKER
-        if marker.is_file():
-            meta = json.loads(marker.read_text())
-            if meta.get("cache_key") != self.cache_key():
-                raise ValueError(
-                    f"{marker} describes another world (cache key {meta.get('cache_key')}, "
-                    f"expected {self.cache_key()}); use an empty folder for this world"
-                )
-            if all(is_complete_recording(root / n) for n in names):
+        if self._generated(root, names):
+            return root
+        with exclusive(root), sigterm_as_exit():
+            if self._generated(root, names):  # another process made it while we waited
                 return root
-        root.mkdir(parents=True, exist_ok=True)
-        todo = [i for i, n in enumerate(names) if not is_complete_recording(root / n)]
+            remove_partial_recordings(root)  # a killed run's: we hold the folder's lock
+            todo = [i for i, n in enumerate(names) if not is_complete_recording(root / n)]
+            try:
+                self._write_all(root, names, todo, progress=progress, workers=workers)
+            except BaseException:
+                remove_partial_recordings(root)  # the workers are gone: theirs are stale
+                raise
+            self._write_marker(root, names)
+        return root
+
+    def _generated(self, root: Path, names: list[str]) -> bool:
+        marker = root / MARKER
+        if not marker.is_file():
+            return False
+        meta = json.loads(marker.read_text())
+        if meta.get("cache_key") != self.cache_key():
+            raise DataError(
+                f"{marker} describes another world (cache key {meta.get('cache_key')}, "
+                f"expected {self.cache_key()})",
+                hint="use an empty folder for this world",
+            )
+        return all(is_complete_recording(root / n) for n in names)
+
+    def _write_all(
+        self, root: Path, names: list[str], todo: list[int], *, progress: bool, workers: int | None
+    ) -> None:
         if workers is None:
             workers = min(os.cpu_count() or 1, 8)
         workers = max(1, min(workers, len(todo)))
@@ -346,22 +378,25 @@ class SyntheticWorld(RecordingSource):
                 for i in todo:
                     self._write(i, root / names[i])
                     bar.update()
-            else:
-                # spawn, not fork: a child forked from a process whose OpenCV/OpenMP thread pools
-                # are already running can deadlock in its first parallel call (seen with cv2).
-                ctx = multiprocessing.get_context("spawn")
-                with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
-                    futures = [
-                        pool.submit(_write_recording, self, i, root / names[i]) for i in todo
-                    ]
-                    try:
-                        for future in as_completed(futures):
-                            future.result()
-                            bar.update()
-                    except BaseException:
-                        for future in futures:
-                            future.cancel()
-                        raise
+                return
+            # spawn, not fork: a child forked from a process whose OpenCV/OpenMP thread pools
+            # are already running can deadlock in its first parallel call (seen with cv2).
+            ctx = multiprocessing.get_context("spawn")
+            pool = ProcessPoolExecutor(
+                workers, mp_context=ctx, initializer=die_with_parent, initargs=(os.getpid(),)
+            )
+            try:
+                futures = [pool.submit(_write_recording, self, i, root / names[i]) for i in todo]
+                for future in as_completed(futures):
+                    future.result()
+                    bar.update()
+            except BaseException:
+                kill_workers(pool)  # now, not after the recordings in progress are done
+                raise
+            pool.shutdown()
+
+    def _write_marker(self, root: Path, names: list[str]) -> None:
+        marker = root / MARKER
         meta = {
             "world_version": self.version,
             "cache_key": self.cache_key(),
@@ -369,9 +404,14 @@ class SyntheticWorld(RecordingSource):
             "recordings": names,
         }
         tmp = marker.with_name(f"{MARKER}.tmp")
-        tmp.write_text(json.dumps(meta, indent=2))
-        os.replace(tmp, marker)  # written last: its presence means the generation is complete
-        return root
+        try:
+            tmp.write_text(json.dumps(meta, indent=2))
+            os.replace(tmp, marker)  # written last: its presence means the generation is complete
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            raise RecordingWriteError(
+                e.errno, f"synthetic world {root}: writing {MARKER} failed: {e.strerror or e}"
+            ) from e
 
     def _write(self, index: int, path: Path) -> None:
         """Simulate, render and write recording ``index`` (atomically) to ``path``."""

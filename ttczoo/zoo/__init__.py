@@ -4,7 +4,7 @@
     ttczoo.zoo.list()                                   # entry names
     ttczoo.zoo.info("resnet8_concat6.synth")            # its manifest (metrics, input spec, ...)
     net = ttczoo.zoo.load("resnet8_concat6.synth")      # TTCNet, eval mode, weights verified
-    ttc_s = net.seconds(net(clip_uint8))                # clip (B, T, 3, H, W)
+    ttc_s = net.predict_seconds(clip_uint8)             # clip (B, T, 3, H, W) -> [0, 6] s
 
 Manifests live in ``zoo/`` (one YAML per entry, see :mod:`ttczoo.zoo.manifest`); files are
 safetensors, hashed before use, shipped in ``zoo/`` or downloaded into ``$TTCZOO_HOME/zoo``.

@@ -451,6 +451,9 @@ def verify(*, progress: bool = False) -> builtins.list[tuple[str, Path | None, s
 
 def record_import(manifest: Manifest, path: Path, source: Path, **details) -> None:
     """Remember the hash of a file converted into the cache by ``zoo import``."""
+    from ttczoo.models.weights import write_atomically
+
     record = {"sha256": sha256_file(path), "size": path.stat().st_size, "source": str(source)}
     record.update(details)
-    (path.parent / IMPORTED).write_text(json.dumps(record, indent=2))
+    text = json.dumps(record, indent=2)
+    write_atomically(path.parent / IMPORTED, lambda tmp: tmp.write_text(text), what="import record")

@@ -402,16 +402,22 @@ def _fill_from_model(data: dict[str, Any], path: Path) -> None:
 
 
 def write_manifest(manifest: Manifest | dict[str, Any], path: Path | str) -> Path:
-    """Validate and write a manifest (atomically: temporary file, then rename)."""
+    """Validate and write a manifest atomically (a temporary file, then a rename).
+
+    Raises:
+        ZooError: The manifest is not valid.
+        OSError: The write failed (a full disk), naming the file; a manifest already there is
+            unchanged and no temporary file is left.
+    """
+    from ttczoo.models.weights import write_atomically  # torch: only when writing
+
     data = manifest.data if isinstance(manifest, Manifest) else manifest
     data = {
         "format_version": FORMAT_VERSION,
         **{k: v for k, v in data.items() if k != "format_version"},
     }
     validate(data, path)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(Manifest(data).to_yaml())
-    tmp.replace(path)
-    return path
+    text = Manifest(data).to_yaml()
+    return write_atomically(
+        path, lambda tmp: tmp.write_text(text, encoding="utf-8"), what="manifest"
+    )
