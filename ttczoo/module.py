@@ -345,7 +345,7 @@ class TTCModule(L.LightningModule):
             f", … ({len(windows)} in all)" if len(windows) > 8 else ""
         )
         return (
-            f"training stopped: the loss is {float(loss)} at epoch {self.current_epoch}, "
+            f"training stopped: the loss is {float(loss.detach())} at epoch {self.current_epoch}, "
             f"step {self.global_step} (batch {batch_idx} of the epoch); the batch's windows "
             f"(recording@end frame): {shown}"
         )
