@@ -10,6 +10,7 @@ in Keras 2's HDF5 layout, so the Keras code paths are tested without the publish
 from __future__ import annotations
 
 import os
+import pickle
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -186,13 +187,19 @@ def malicious_file(
 
 
 def assert_payload_runs(tmp_path: Path, **kwargs) -> None:
-    """The file :func:`malicious_file` writes does run code when unpickled unsafely (so a test
-    that finds no marker has shown the refusal, not a dud payload)."""
+    """The file :func:`malicious_file` writes holds a payload that runs code (so a test that
+    finds no marker has shown the refusal, not a dud payload), shown without unpickling the file
+    unsafely: the payload's own reduction creates the marker, and torch's safe loader stops at
+    that very call inside the file."""
     marker = tmp_path / "live.marker"
-    path = malicious_file(tmp_path / "live.pt", marker, **kwargs)
-    torch.load(path, weights_only=False)
+    call, args = RunsCode(marker).__reduce__()
+    call(*args)
     assert marker.exists()
     marker.unlink()
+    path = malicious_file(tmp_path / "live.pt", marker, **kwargs)
+    with pytest.raises(pickle.UnpicklingError, match=r"GLOBAL (builtins\.)?exec "):
+        torch.load(path, map_location="cpu", weights_only=True)
+    assert not marker.exists()
     path.unlink()
 
 
