@@ -14,13 +14,11 @@ full disk), exit 1, naming the file (and frame or line).
 
 from __future__ import annotations
 
-import argparse
 import sys
 from typing import Literal
 
-from jsonargparse import CLI
-
-from ttczoo.cli.data_errors import data_errors, one_line
+from ttczoo.cli.arguments import run_cli
+from ttczoo.cli.data_errors import data_errors
 from ttczoo.cli.errors import USAGE, UserError
 from ttczoo.task import FPS, NEAR_COLLISION_M
 
@@ -139,12 +137,4 @@ def annotate(
 
 def main(argv: list[str] | None = None) -> None:
     """Run ``annotate`` with ``argv`` (the arguments after ``annotate``)."""
-    try:
-        CLI(
-            annotate,
-            args=sys.argv[1:] if argv is None else argv,
-            prog=PROG,
-            exit_on_error=False,
-        )
-    except argparse.ArgumentError as e:  # jsonargparse's, as one line without the usage block
-        raise UserError(one_line(e), hint=f"see {PROG} --help", code=USAGE) from None
+    run_cli(annotate, sys.argv[1:] if argv is None else argv, prog=PROG)

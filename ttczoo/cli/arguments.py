@@ -12,6 +12,7 @@ from typing import Any
 
 from jsonargparse import CLI
 
+from ttczoo.cli.data_errors import one_line
 from ttczoo.cli.errors import USAGE, UserError
 
 __all__ = ["run_cli"]
@@ -23,7 +24,6 @@ def run_cli(components: Any, args: list[str], *, prog: str, **kwargs: Any) -> An
     try:
         return CLI(components, args=args, prog=prog, exit_on_error=False, **kwargs)
     except argparse.ArgumentError as e:
-        lines = [line.strip() for line in str(e).splitlines() if line.strip()]
         raise UserError(
-            f"{prog}: " + " ".join(lines[:3]), hint=f"{prog} --help lists the options", code=USAGE
+            f"{prog}: {one_line(e)}", hint=f"{prog} --help lists the options", code=USAGE
         ) from None
