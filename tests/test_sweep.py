@@ -593,15 +593,25 @@ def test_ctrl_c_kills_the_childs_whole_process_group(tmp_path):
         "time.sleep(60)\n"
     )
 
+    def grandchild_started() -> bool:
+        # launch() creates the log; the thread may look before it exists.
+        return log.exists() and bool(log.read_text().strip())
+
     def interrupt_once_the_grandchild_runs():
         deadline = time.monotonic() + 20
-        while time.monotonic() < deadline and not log.read_text().strip():
+        while time.monotonic() < deadline and not grandchild_started():
             time.sleep(0.05)
         os.kill(os.getpid(), signal.SIGINT)
 
-    threading.Thread(target=interrupt_once_the_grandchild_runs, daemon=True).start()
-    with pytest.raises(KeyboardInterrupt):
-        launch([sys.executable, "-c", code], log)
+    # A shell starts background jobs with SIGINT ignored, and Python then keeps it ignored;
+    # the test needs Ctrl-C's usual meaning whoever started pytest.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        threading.Thread(target=interrupt_once_the_grandchild_runs, daemon=True).start()
+        with pytest.raises(KeyboardInterrupt):
+            launch([sys.executable, "-c", code], log)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     grandchild = int(log.read_text())
     deadline = time.monotonic() + 5
     while _alive(grandchild) and time.monotonic() < deadline:
