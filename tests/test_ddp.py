@@ -1,6 +1,7 @@
-"""Lightning DDP on the CPU (gloo, 2 processes): ``fit`` and ``test`` run, and the test figures
-of the two processes together equal one process's on the same checkpoint and data, exactly (the
-metrics are sum states, and evaluation gives every window to exactly one rank)."""
+"""Lightning DDP on the CPU (gloo, 2 processes): ``fit``, ``test`` and ``predict`` run, and the test
+figures and predictions of the two processes together equal one process's on the same checkpoint
+and data, exactly (the metrics are sum states, and evaluation gives every window to exactly one
+rank)."""
 
 from __future__ import annotations
 
@@ -41,8 +42,24 @@ def _table(out: str) -> list[str]:
     return lines[start : end + 1]
 
 
-def test_ddp_fit_and_test_give_the_single_process_test_figures(tiny_recordings, tmp_path, capsys):
+def _ttczoo(args: list[str], *, cwd: Path) -> subprocess.CompletedProcess:
+    """``python -m ttczoo ARGS`` in a process of its own (DDP launches its ranks from it)."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "WANDB_MODE": "disabled"}
+    done = subprocess.run(
+        [sys.executable, "-m", "ttczoo", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    return done
+
+
+def test_ddp_fit_test_and_predict_give_the_single_process_figures(
+    tiny_recordings, tmp_path, capsys
+):
     fit = [
         "fit",
         *_args(tiny_recordings),
@@ -63,15 +80,7 @@ def test_ddp_fit_and_test_give_the_single_process_test_figures(tiny_recordings, 
         "--test_after_fit",
         "true",
     ]
-    done = subprocess.run(
-        [sys.executable, "-m", "ttczoo", *fit],
-        cwd=tmp_path,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
+    done = _ttczoo(fit, cwd=tmp_path)
     run = tmp_path / "runs" / "ddp" / "version_0"
     two = json.loads((run / "test_metrics.json").read_text())
     assert two["model"]["count"] > 0
@@ -90,3 +99,14 @@ def test_ddp_fit_and_test_give_the_single_process_test_figures(tiny_recordings, 
         open(tmp_path / "one" / "test_predictions.csv") as b,
     ):
         assert sorted(a.readlines()) == sorted(b.readlines())  # every window, once
+    # predict under DDP: the ranks' windows gathered into one CSV, the one process's exactly.
+    predict = ["predict", *_args(tiny_recordings), "--ckpt_path", two["checkpoint"]]
+    files = {}
+    for name, ddp in (
+        ("two", ["--trainer.strategy", "ddp", "--trainer.devices", "2"]),
+        ("one", []),
+    ):
+        files[name] = tmp_path / f"predictions_{name}.csv"
+        _ttczoo([*predict, *ddp, "--prediction_writer.output", str(files[name])], cwd=tmp_path)
+    lines = files["two"].read_text().splitlines()
+    assert len(lines) > 10 and lines == files["one"].read_text().splitlines()

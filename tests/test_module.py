@@ -366,3 +366,22 @@ def test_a_non_finite_loss_stops_training_naming_the_batch(tiny_recordings):
     with pytest.raises(NonFiniteLossError, match=r"the loss is (nan|inf) at epoch 0, step 0") as e:
         _trainer(max_steps=1, limit_val_batches=0).fit(model, datamodule=data)
     assert "(recording@end frame): rec_0" in str(e.value)
+
+
+def test_a_non_finite_loss_in_another_process_stops_this_one_too(tiny_recordings, monkeypatch):
+    """Under DDP every process stops at the step where any one's loss is not finite (one that
+    went on would wait in its gradient all-reduce): the decision is the strategy's all-reduce,
+    faked here as two processes of which the other went non-finite."""
+    data = ClipDataModule(Recordings(str(tiny_recordings)), num_frames=1, batch_size=4)
+    trainer = _trainer(max_steps=1, limit_val_batches=0)
+    decisions = []
+
+    def other_process_not_finite(decision, all=True):
+        decisions.append((decision, all))
+        return False
+
+    monkeypatch.setattr(type(trainer), "world_size", property(lambda self: 2))
+    monkeypatch.setattr(trainer.strategy, "reduce_boolean_decision", other_process_not_finite)
+    with pytest.raises(NonFiniteLossError, match=r"not finite in another process at epoch 0, "):
+        trainer.fit(_tiny(target_mean=2.0), datamodule=data)
+    assert decisions == [(True, True)]  # this process's loss was finite

@@ -199,14 +199,18 @@ def test_add_refuses_to_replace_an_entry_unless_told(published, run, tmp_path) -
     assert old.keys() == new.keys() and all(torch.equal(v, new[k]) for k, v in old.items())
 
 
-def test_a_failed_test_run_leaves_the_entry_as_it_was(
-    published, run, tmp_path, monkeypatch
-) -> None:
-    import ttczoo.publish
-
+@pytest.fixture
+def zoo_copy(published, tmp_path) -> tuple[Path, dict[str, bytes]]:
+    """A copy of the published entry's zoo folder, and its files' bytes."""
     copy = tmp_path / "zoo"
     shutil.copytree(published.source.parent, copy)
-    before = {p.name: p.read_bytes() for p in copy.iterdir()}
+    return copy, {p.name: p.read_bytes() for p in copy.iterdir()}
+
+
+def test_a_failed_test_run_leaves_the_entry_as_it_was(run, zoo_copy, monkeypatch) -> None:
+    import ttczoo.publish
+
+    copy, before = zoo_copy
 
     def broken(*args, **kwargs):
         raise RuntimeError("the test data is gone")
@@ -224,6 +228,29 @@ def test_a_failed_test_run_leaves_the_entry_as_it_was(
             zoo_dir=copy, progress=False,
         )  # fmt: skip
     assert sorted(p.name for p in copy.iterdir()) == sorted(before)  # no orphan weights
+
+
+def test_sigterm_while_publishing_leaves_the_zoo_as_it_was(run, zoo_copy, monkeypatch) -> None:
+    """A scheduler's SIGTERM in the middle of the test run cleans up as Ctrl-C does."""
+    import signal
+
+    import ttczoo.publish
+
+    copy, before = zoo_copy
+
+    def terminated(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("SIGTERM did not stop the test run")
+
+    monkeypatch.setattr(ttczoo.publish, "evaluate_entry", terminated)
+    with pytest.raises(SystemExit) as stopped:
+        add_checkpoint(
+            run.ckpt, name=NAME, description="x", licence="x", citation="x", zoo_dir=copy,
+            progress=False, overwrite=True,
+        )  # fmt: skip
+    assert stopped.value.code == 143
+    assert {p.name: p.read_bytes() for p in copy.iterdir()} == before  # no staged file left
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
 
 
 def test_entries_and_checkpoints_do_not_need_the_files_their_run_started_from(tmp_path) -> None:
@@ -897,3 +924,47 @@ def test_broken_multistream_file_is_a_zoo_error(tmp_path) -> None:
     ):  # fmt: skip
         import_nearcollision(broken, mean=MEAN)
     assert not cached_file(ttczoo.zoo.info(MS)).exists()
+
+
+def _videos_source(folder: Path) -> dict:
+    """Six labelled 30 fps videos (each with a near collision), as a ``Videos`` source config."""
+    import numpy as np
+
+    from tests.data.helpers import write_labels, write_video
+    from ttczoo.data.sources import Videos
+
+    folder.mkdir()
+    for v in range(6):
+        write_video(folder / f"walk_{v}.mp4", 120, fps=30.0)
+        labels = np.zeros(120, dtype=np.uint8)
+        labels[60 + 6 * v : 90 + 6 * v] = 1
+        write_labels(folder / f"walk_{v}.csv", labels)
+    return Videos(str(folder), store_size=16, val_fraction=0.2, test_fraction=0.3).config()
+
+
+def _h5_source(folder: Path) -> dict:
+    """The paper's window files (three frames a window, as the run takes) as ``H5Windows``."""
+    from tests.data.helpers import write_h5
+    from ttczoo.data.sources import H5Windows
+
+    folder.mkdir()
+    files = {s: str(write_h5(folder / f"{s}.h5", 12, frames=3)) for s in ("train", "val", "test")}
+    return H5Windows(files=files).config()
+
+
+@pytest.mark.parametrize("make_source", [_videos_source, _h5_source], ids=["videos", "h5"])
+def test_add_works_for_every_source_a_run_trains_on(run, tmp_path, make_source) -> None:
+    """Recordings, worlds and benchmarks are covered above; videos and ``.h5`` windows here:
+    the entry's data comes back from the checkpoint's ``source`` config and its test runs."""
+    source = make_source(tmp_path / "data")
+    ckpt = derived_checkpoint(run.ckpt, tmp_path / "src.ckpt", dm_hp={"source": source})
+    manifest = add_checkpoint(
+        ckpt, name="resnet8_concat3.src", description="tiny", licence="MIT",
+        citation="the test", zoo_dir=tmp_path / "zoo", progress=False,
+    )  # fmt: skip
+    assert manifest.metrics["samples"] > 0 and manifest.metrics["mae_s"] > 0
+    assert manifest.metrics["benchmark"].startswith(source["class_path"].rsplit(".", 1)[-1])
+    assert sorted(p.name for p in (tmp_path / "zoo").iterdir()) == [
+        "resnet8_concat3.src.safetensors",
+        "resnet8_concat3.src.yaml",
+    ]

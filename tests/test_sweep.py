@@ -61,7 +61,8 @@ class FakeFit:
         run_yaml = Path(next(a for a in command if a.endswith(RUN_CONFIG)))
         config = yaml.safe_load(run_yaml.read_text())
         frames = config["model"]["num_frames"]
-        log.write_text("".join(f"line {i}\n" for i in range(8)) + "Traceback: boom\n")
+        with log.open("a") as sink:  # as launch() does
+            sink.write("".join(f"line {i}\n" for i in range(8)) + "Traceback: boom\n")
         if frames in self.fail:
             return 1
         write_test_metrics(run_yaml.parent, 0.1 * frames)
@@ -253,13 +254,16 @@ def test_a_sweep_runs_every_point_in_order_and_records_itself(tmp_path):
     }
 
 
-def test_a_resumed_sweep_keeps_finished_runs_and_redoes_the_others_from_scratch(tmp_path):
+def test_a_resumed_sweep_keeps_finished_runs_and_the_others_go_on_from_their_checkpoint(
+    tmp_path,
+):
     sweep = _sweep(tmp_path)
     sweep.open()
     done = write_test_metrics(tmp_path / "sw" / "model.num_frames=1", 0.5)
-    stale = tmp_path / "sw" / "model.num_frames=2" / "checkpoints" / "last.ckpt"
-    stale.parent.mkdir(parents=True)
-    stale.write_text("half a run")
+    half = tmp_path / "sw" / "model.num_frames=2"
+    (half / "checkpoints").mkdir(parents=True)
+    for name in ("checkpoints/last.ckpt", "metrics.csv", "log.txt", "bucket_mae.png"):
+        (half / name).write_text("half a run\n")
     before = done.stat().st_mtime_ns
     fit, out = FakeFit(), io.StringIO()
     assert run_sweep(sweep, launcher=fit, out=out) == 0
@@ -268,7 +272,14 @@ def test_a_resumed_sweep_keeps_finished_runs_and_redoes_the_others_from_scratch(
         "model.num_frames=3",
     ]
     assert done.stat().st_mtime_ns == before and json.loads(done.read_text())["model"]["mae"] == 0.5
-    assert not stale.exists()  # the unfinished folder was emptied before its run
+    # What fit's resume needs is kept (fit goes on from last.ckpt: ckpt_path last), the rest
+    # removed before the run; its log goes on after the killed attempt's.
+    assert (half / "checkpoints" / "last.ckpt").read_text() == "half a run\n"
+    assert (half / "metrics.csv").read_text() == "half a run\n"
+    assert not (half / "bucket_mae.png").exists()
+    assert (half / "log.txt").read_text().startswith("half a run\n")
+    config = yaml.safe_load((half / RUN_CONFIG).read_text())
+    assert config["ckpt_path"] == "last" and config["fresh_if_no_last"] is True
     lines = out.getvalue().splitlines()
     assert lines[0].endswith("3 runs, 1 finished before")
     assert lines[1] == "[1/3] model.num_frames=1: finished before (MAE 0.500 s)"
@@ -325,7 +336,7 @@ def test_an_interrupted_run_is_named_and_the_interrupt_goes_on(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_sweep(_sweep(tmp_path), launcher=interrupted, out=out)
     assert out.getvalue().splitlines()[-1] == (
-        "[1/3] model.num_frames=1: interrupted; its folder is redone next time"
+        "[1/3] model.num_frames=1: interrupted; it resumes next time"
     )
 
 
@@ -400,7 +411,7 @@ def test_a_broken_test_metrics_json_is_not_finished_and_the_run_is_redone(tmp_pa
     lines = out.getvalue().splitlines()
     assert lines[0].endswith("2 runs, 1 finished before")
     assert lines[1] == "[1/2] model.num_frames=1: its test_metrics.json was not " + (
-        "ttczoo.test_metrics/1: redone"
+        "ttczoo.test_metrics/1: run again"
     )
     assert json.loads(broken.read_text())["model"]["mae"] == pytest.approx(0.1)
 
@@ -490,7 +501,7 @@ def test_another_hosts_lock_is_skipped_with_a_hint(tmp_path):
     assert lock.is_file() and (lock.parent / "checkpoints" / "last.ckpt").is_file()
 
 
-def test_the_stale_lock_of_a_sweep_that_died_is_removed_and_the_run_redone(tmp_path):
+def test_the_stale_lock_of_a_sweep_that_died_is_removed_and_the_run_resumed(tmp_path):
     sweep = _sweep(tmp_path, grid={"model.num_frames": [1]})
     sweep.open()
     lock = _lock(tmp_path / "sw" / "model.num_frames=1", _dead_pid())
@@ -499,7 +510,8 @@ def test_the_stale_lock_of_a_sweep_that_died_is_removed_and_the_run_redone(tmp_p
     fit, out = FakeFit(), io.StringIO()
     assert run_sweep(sweep, launcher=fit, out=out) == 0
     assert len(fit.commands) == 1 and not lock.exists()
-    assert not (lock.parent / "checkpoints").exists()  # the folder was emptied first
+    # the dead sweep's checkpoint is kept for the run's resume
+    assert (lock.parent / "checkpoints" / "last.ckpt").is_file()
     assert sweep.is_finished(sweep.runs[0])
 
 

@@ -330,7 +330,18 @@ class TTCModule(L.LightningModule):
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         loss = self._step(batch, "train", self.train_metric)[0]
-        if not bool(torch.isfinite(loss)):
+        finite = bool(torch.isfinite(loss))
+        if self._trainer is not None and self.trainer.world_size > 1:
+            # Every process stops at the same step: one that went on alone would wait for the
+            # others in its gradient all-reduce until the process group's timeout.
+            everywhere = self.trainer.strategy.reduce_boolean_decision(finite, all=True)
+            if finite and not everywhere:
+                raise NonFiniteLossError(
+                    f"training stopped: the loss is not finite in another process at epoch "
+                    f"{self.current_epoch}, step {self.global_step} (this is process "
+                    f"{self.global_rank}; the one whose loss it is names its windows)"
+                )
+        if not finite:
             raise NonFiniteLossError(self._non_finite_message(loss, batch, batch_idx))
         return loss
 

@@ -29,6 +29,7 @@ import torch
 from torch import Tensor
 
 import ttczoo
+from ttczoo.data.partial import sigterm_as_exit
 from ttczoo.models.weights import describe_os_error
 from ttczoo.task import FPS
 from ttczoo.zoo.core import (
@@ -319,6 +320,7 @@ def _data_label(source) -> str:
     return f"{config['class_path'].rsplit('.', 1)[-1]}({args})"
 
 
+@sigterm_as_exit()  # SIGTERM (a scheduler, `kill`) cleans up the staged files as Ctrl-C does
 def add_checkpoint(
     checkpoint: Path | str,
     *,

@@ -6,9 +6,11 @@ overrides, the grid, the seeds and the runs in the order they run) and one folde
 ``sweep_run.yaml`` (appended as the last ``--config``: the point, the seed, ``test_after_fit``
 and loggers into the folder), ``log.txt`` (the run's output), ``config.yaml``, ``checkpoints/``
 and, written last and atomically by the test, ``test_metrics.json``. A run whose
-``test_metrics.json`` reads as ``ttczoo.test_metrics/1`` is finished; any other folder is
-emptied and the run redone from scratch, unless ``running.json`` (pid, host, start: written by
-the sweep that runs it, removed after) says another sweep runs it now.
+``test_metrics.json`` reads as ``ttczoo.test_metrics/1`` is finished; any other run goes on
+from its ``checkpoints/last.ckpt`` (``sweep_run.yaml`` sets ``ckpt_path: last`` with
+``fresh_if_no_last``: a run killed before its first checkpoint starts anew), its other outputs
+removed, unless ``running.json`` (pid, host, start: written by the sweep that runs it, removed
+after) says another sweep runs it now.
 
 Each run is ``python -m ttczoo fit --config C... --config <run>/sweep_run.yaml OVERRIDES...`` in
 its own subprocess and process group: a crash or a leak stays in the run, and stopping the sweep
@@ -66,6 +68,9 @@ __all__ = [
 
 RUN_CONFIG = "sweep_run.yaml"
 LOG_FILE = "log.txt"
+#: What an unfinished run keeps for its resume: its checkpoints, the CSV and wandb logs fit goes
+#: on writing (trimmed to the checkpoint's step by fit), and its output so far.
+RESUMED_FILES = frozenset({"checkpoints", "metrics.csv", "hparams.yaml", "wandb", LOG_FILE})
 #: In a run's folder while a sweep runs it: who (pid, host) since when.
 LOCK_FILE = "running.json"
 #: Keys every run's YAML sets: neither a grid key nor an override may touch them.
@@ -75,6 +80,8 @@ SWEEP_OWNED_KEYS = (
     "test_after_fit",
     "checkpoint.dirpath",
     "test_results",
+    "ckpt_path",
+    "fresh_if_no_last",
 )
 
 _DOTTED_KEY = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)+")
@@ -450,6 +457,9 @@ class Sweep:
         if run.seed is not None:
             config["seed_everything"] = run.seed
         config["test_after_fit"] = True
+        # A run that did not finish goes on from its last step (fit's own resume).
+        config["ckpt_path"] = "last"
+        config["fresh_if_no_last"] = True
         config.setdefault("trainer", {})["logger"] = loggers
         config["checkpoint"] = {"dirpath": str(Path(folder) / "checkpoints")}
         config["test_results"] = {"enabled": True, "output": None}
@@ -473,7 +483,8 @@ class Sweep:
 
     def claim(self, run: Run) -> Lock | None:
         """Take ``run`` for this process: write its lock (removing a stale one, of a process
-        here that ended), empty its folder but the lock, and write its ``sweep_run.yaml``.
+        here that ended), remove what its folder holds but the lock and what the run's resume
+        needs (:data:`RESUMED_FILES`), and write its ``sweep_run.yaml``.
 
         Returns None, or the lock of the sweep that runs it now (the folder is left alone).
         """
@@ -491,6 +502,8 @@ class Sweep:
         for child in folder.iterdir():
             if child.name == LOCK_FILE or child.name.startswith(f".{LOCK_FILE}."):
                 continue  # ours, or another sweep's lock being written
+            if child.name in RESUMED_FILES:
+                continue
             if child.is_dir() and not child.is_symlink():
                 shutil.rmtree(child)
             else:
@@ -543,10 +556,11 @@ def _die_with_parent() -> Callable[[], None] | None:
 
 
 def launch(command: Sequence[str], log: Path, *, echo: bool = False) -> int:
-    """Run ``command`` in its own process group, its stdout and stderr into ``log`` (and to our
-    stdout with ``echo``); its exit status. On KeyboardInterrupt the group is killed first."""
+    """Run ``command`` in its own process group, its stdout and stderr appended to ``log`` (and
+    to our stdout with ``echo``); its exit status. On KeyboardInterrupt the group is killed first.
+    """
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # log.txt as it happens
-    with open(log, "wb") as sink:
+    with open(log, "ab") as sink:  # a resumed run's log goes on after the killed attempt's
         child = subprocess.Popen(
             list(command),
             stdin=subprocess.DEVNULL,
@@ -625,8 +639,8 @@ def run_sweep(
 
     Each run is taken (:meth:`Sweep.claim`) when its turn comes: one that another sweep runs now
     is skipped, so two sweeps of one folder share its runs. A failed run does not stop the sweep.
-    KeyboardInterrupt stops the running one (its folder is redone next time), says which, and
-    propagates.
+    KeyboardInterrupt stops the running one (it goes on from its last checkpoint next time), says
+    which, and propagates.
 
     Args:
         launcher: ``launcher(command, log_path, echo=verbose) -> exit status`` (:func:`launch`).
@@ -649,7 +663,7 @@ def run_sweep(
             print(f"{head}skipped, {lock.why(sweep.folder(run) / LOCK_FILE)}", file=out, flush=True)
             continue
         if broken:
-            print(f"{head}its {METRICS_FILE} was not {METRICS_FORMAT}: redone", file=out)
+            print(f"{head}its {METRICS_FILE} was not {METRICS_FORMAT}: run again", file=out)
         # The line is completed when the run ends; with the run's output streamed, repeated.
         print(
             f"{head}running, log {log}" if verbose else head,
@@ -662,7 +676,7 @@ def run_sweep(
         try:
             status = launcher(sweep.command(run), log, echo=verbose)
         except KeyboardInterrupt:
-            print(f"{head}interrupted; its folder is redone next time", file=out, flush=True)
+            print(f"{head}interrupted; it resumes next time", file=out, flush=True)
             raise
         finally:
             sweep.release(run)

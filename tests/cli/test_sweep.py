@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 import ttczoo.cli.sweep as sweep_cli
@@ -80,6 +81,7 @@ def test_help_shows_an_example(capsys):
         (["--config", "base.yaml"], "nothing to sweep"),
         (["--config", "base.yaml", "--seeds", "0", "stray"], "unexpected argument 'stray'"),
         (["--config", "base.yaml", "--seeds", "0", "--trainer.logger", "false"], "sets trainer"),
+        (["--config", "base.yaml", "--seeds", "0", "--ckpt_path", "x.ckpt"], "sets ckpt_path"),
         (["--config", "base.yaml", "--seeds", "0", "--a.b", "1", "-c", "x.yaml"], "(or -c)"),
     ],
 )
@@ -210,3 +212,15 @@ def test_a_real_sweep_killed_after_its_first_run_resumes_with_the_rest(
     record = json.loads(Path("sw", "sweep.json").read_text())
     assert [r["dir"] for r in record["runs"]] == [first.name, second.name]
     assert record["overrides"] == ["--trainer.limit_test_batches", "2"]
+    # Killed after training, before its test wrote test_metrics.json: the rerun goes on from
+    # the run's last.ckpt (trains nothing more) and tests it.
+    (second / "test_metrics.json").unlink()
+    weights = torch.load(second / "checkpoints" / "last.ckpt", weights_only=True)["state_dict"]
+    main(args)
+    assert "[2/2] model.num_frames=3: MAE " in capsys.readouterr().out
+    log = (second / "log.txt").read_text()
+    assert f"resuming from {second / 'checkpoints' / 'last.ckpt'} (epoch 0, step 2)" in log
+    resumed = torch.load(second / "checkpoints" / "last.ckpt", weights_only=True)
+    assert resumed["global_step"] == 2  # nothing trained again
+    assert all(torch.equal(resumed["state_dict"][k], v) for k, v in weights.items())
+    assert json.loads((second / "test_metrics.json").read_text())["model"]["count"] > 0

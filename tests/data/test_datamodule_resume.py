@@ -61,8 +61,13 @@ def test_ddp_ranks_share_each_epoch_and_evaluation_gives_every_window_once():
     # A rank's resumed share is the tail of its own share.
     ranks[1].resume_at(0, 2)
     assert list(ranks[1]) == served[1][2:]
-    shares = [list(eval_sampler(dataset, num_replicas=2, rank=r)) for r in (0, 1)]
+    shares = [list(eval_sampler(dataset, num_replicas=2, rank=r, batch_size=3)) for r in (0, 1)]
     assert sorted(shares[0] + shares[1]) == dataset  # no window twice: sums equal one process's
+    # one process's batches (0-2, 3-5, 6-8, 9-10) dealt in turn: each batch as one process has it
+    assert shares == [[0, 1, 2, 6, 7, 8], [3, 4, 5, 9, 10]]
+    assert [
+        len(eval_sampler(dataset, num_replicas=3, rank=r, batch_size=4)) for r in (0, 1, 2)
+    ] == [4, 4, 3]
 
 
 def test_a_resumed_epoch_serves_the_remaining_batches_augmented_alike(source):

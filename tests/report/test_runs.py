@@ -195,3 +195,14 @@ def test_a_summary_round_trips_every_field_but_the_predictions(tmp_path):
     assert np.isnan(back[2].model["mae"])
     assert summary_json(back) == summary_json(runs)
     assert load_runs([tmp_path])[0][0].to_json() == runs[0].to_json()  # the folder: the summary
+
+
+def test_a_runs_other_test_results_below_it_are_named_not_read(tmp_path):
+    """``<run>/test/<checkpoint>/`` (``test`` of another checkpoint) is not the run's result."""
+    write_run(tmp_path / "run", error_s=0.25)
+    write_run(tmp_path / "run" / "test" / "last", error_s=0.5)
+    (run,), notes = load_runs([tmp_path / "run"])
+    assert run.model["mae"] == pytest.approx(0.25)
+    assert len(notes) == 1 and notes[0].startswith(f"{tmp_path / 'run' / 'test' / 'last'}: test ")
+    (again,), notes = load_runs([tmp_path / "run" / "test" / "last"])
+    assert again.model["mae"] == pytest.approx(0.5) and notes == []

@@ -15,13 +15,14 @@ test_metrics.json. ``OUT/sweep.json`` lists the runs. Grid values are YAML scala
 (dotted overrides, e.g. ``--trainer.max_epochs 3``) go to every run.
 
 The sweep resumes: a run whose ``test_metrics.json`` reads as ttczoo.test_metrics/1 is finished
-and kept; any other run folder is emptied and the run redone, when its turn comes. While a run
-runs, its folder holds ``running.json`` (the sweep's pid, host and start): another sweep of the
-same folder skips that run (so two sweeps share the runs), removes the lock of a sweep of this
-host that has died, and skips a run locked by another host ("running elsewhere?": remove
-RUN/running.json to redo it). A sweep folder that holds another sweep (other configs or config
-contents (sha256; a zoo:NAME's not), grid or its key order, seeds or overrides) is refused. The
-exit status is 1 when a run failed, 130 when interrupted.
+and kept; any other run goes on from its last checkpoint (or starts anew when it has none),
+its test outputs removed, when its turn comes. While a run runs, its folder holds
+``running.json`` (the sweep's pid, host and start): another sweep of the same folder skips that
+run (so two sweeps share the runs), removes the lock of a sweep of this host that has died, and
+skips a run locked by another host ("running elsewhere?": remove RUN/running.json to redo it).
+A sweep folder that holds another sweep (other configs or config contents (sha256; a zoo:NAME's
+not), grid or its key order, seeds or overrides) is refused. The exit status is 1 when a run
+failed, 130 when interrupted.
 
 ``--print_commands`` removes nothing: it writes sweep.json and each unfinished run's
 sweep_run.yaml and prints its command (a fit overwrites what the folder holds), leaving out runs

@@ -234,7 +234,9 @@ class ClipDataModule(L.LightningDataModule):
         return DataLoader(
             dataset,
             batch_size=self.batch_size,
-            sampler=eval_sampler(dataset, num_replicas=world, rank=rank) if world > 1 else None,
+            sampler=eval_sampler(dataset, num_replicas=world, rank=rank, batch_size=self.batch_size)
+            if world > 1
+            else None,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
         )

@@ -6,8 +6,9 @@
 A run killed after ``k`` batches of epoch ``e`` and resumed serves batch ``k`` of epoch ``e``
 next, augmented exactly as the uninterrupted run would have: nothing depends on the global RNG,
 on how many worker processes draw samples, on the loader prefetching ahead, or on what else
-consumed random numbers in between. Evaluation under DDP uses :func:`eval_sampler`, which gives
-every window to exactly one rank, so summed metrics equal the single-process ones.
+consumed random numbers in between. Evaluation under DDP uses :func:`eval_sampler`, which deals
+one process's batches to the ranks, so every window is forecast once, in the batch it would be
+in one process: summed metrics and predictions equal the single-process ones.
 """
 
 from __future__ import annotations
@@ -17,10 +18,9 @@ from collections.abc import Iterator, Sized
 from typing import Any
 
 import torch
-from lightning.pytorch.overrides.distributed import UnrepeatedDistributedSampler
 from torch.utils.data import Dataset, DistributedSampler
 
-__all__ = ["ResumableShuffle", "SeededSamples", "eval_sampler", "run_seed"]
+__all__ = ["EvalBatches", "ResumableShuffle", "SeededSamples", "eval_sampler", "run_seed"]
 
 
 def run_seed() -> int:
@@ -92,9 +92,32 @@ class SeededSamples(Dataset):
             return self.dataset[index]
 
 
-def eval_sampler(dataset: Sized, *, num_replicas: int, rank: int) -> UnrepeatedDistributedSampler:
-    """In order, every window on exactly one of ``num_replicas`` ranks (no padding): the
-    evaluation sampler under DDP (Lightning keeps a DistributedSampler it is given)."""
-    return UnrepeatedDistributedSampler(
-        dataset, num_replicas=num_replicas, rank=rank, shuffle=False
-    )
+class EvalBatches(DistributedSampler):
+    """Evaluation under DDP: one process's batches, in order, dealt to the ranks in turn.
+
+    Every window is on exactly one rank (no padding), and every batch holds the very windows it
+    holds in one process, so the forecasts are one process's bit for bit (a kernel's rounding may
+    depend on the batch it is given). Ranks may get a batch more than others, which evaluation
+    allows. A DistributedSampler, so that Lightning keeps it.
+    """
+
+    def __init__(self, dataset: Sized, *, num_replicas: int, rank: int, batch_size: int) -> None:
+        super().__init__(dataset, num_replicas=num_replicas, rank=rank, shuffle=False)
+        n, stride = len(dataset), num_replicas * batch_size
+        self.indices = [
+            i
+            for start in range(rank * batch_size, n, stride)
+            for i in range(start, min(start + batch_size, n))
+        ]
+        self.num_samples = self.total_size = len(self.indices)
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
+def eval_sampler(dataset: Sized, *, num_replicas: int, rank: int, batch_size: int) -> EvalBatches:
+    """The evaluation sampler of ``rank`` under DDP (:class:`EvalBatches`)."""
+    return EvalBatches(dataset, num_replicas=num_replicas, rank=rank, batch_size=batch_size)

@@ -85,6 +85,7 @@ class InputSpec:
             )
         mean = x.new_tensor(self.mean).view(1, -1, 1, 1) * 255.0
         std = x.new_tensor(self.std).view(1, -1, 1, 1) * 255.0
-        # (x/255 - mean)/std == (x - 255 mean)/(255 std): one fewer pass over the clip.
-        x = (x - mean) / std
+        # (x/255 - mean)/std == (x - 255 mean)/(255 std): one fewer pass over the clip; in place,
+        # as x is this call's own copy (the float conversion or the resize made it).
+        x = x.sub_(mean).div_(std)
         return x.reshape(b, t, self.channels, *self.image_size)

@@ -254,7 +254,16 @@ def _below(folder: Path, label: str | None) -> tuple[list[Run], list[str]]:
     if kind == "sweep":
         return read_sweep(folder, label=label)
     if kind == "run":
-        return [read_run(folder, label=label)], []
+        # A run's own results stand for it; `test` of its other checkpoints writes more below
+        # (<run>/test/<checkpoint>/): named, so that they can be given as inputs of their own.
+        nested = sorted(p.parent for p in folder.glob(f"*/**/{METRICS_FILE}"))
+        notes = [
+            f"{path}: test results of another checkpoint of {folder}, not read; give the "
+            "folder as an input of its own to report them"
+            for path in nested
+            if not any(part.startswith(".") for part in path.relative_to(folder).parts)
+        ]
+        return [read_run(folder, label=label)], notes
     runs, notes = [], []
     for child in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
         found, found_notes = _below(child, label)
