@@ -2,19 +2,23 @@
 whole video end to end, in one run on this machine.
 
     python benchmarks/streaming.py [--quick] [--repeats 60] [--threads N] [--no-onnx]
+        [--models resnet8] [--no-video]
 
 Each model is a TTCNet (random weights: speed does not depend on them) over N = 6 frames with
 the concat fuser, as the paper's multi-stream nets; frames arrive as 640x480 RGB (a VGA camera)
 and every push includes preparing the frame (area resize to the input, normalisation), the
 fuser and head, and decoding seconds. Per model it prints:
 
-- ``backbone``: one backbone pass on one prepared frame (p50), the floor for any per-frame path;
+- ``backbone``: one backbone pass on one prepared frame (p50);
+- ``frame``: preparing a VGA frame and its backbone pass (p50), the floor for any per-frame path
+  (a push must prepare its frame);
 - ``cached``: :class:`~ttczoo.stream.StreamingForecaster` with the feature cache, p50 / p95,
-  and the ratio of its p50 to the backbone pass (goal <= 1.15);
+  and the ratio of its p50 to the backbone pass (the issue's goal: <= 1.15) and to the frame;
 - ``recomputed``: the same forecaster with ``cache=False`` (N backbone passes per frame);
 - forecasts/s at the cached p50;
 - ``onnx``: the exported encoder alone, the cached path on onnxruntime (encoder and fuser + head
-  graphs; frames still prepared and forecasts decoded in torch), its ratio and forecasts/s.
+  graphs; frames still prepared and forecasts decoded in torch), its ratios to the encoder pass
+  and to the frame (preparation + encoder), and forecasts/s.
 
 Then the quickstart model on a 30 fps 640x480 video file resampled to 10 fps: decoded frames per
 second and forecasts per second end to end (decoding, resampling, forecasting, CSV), against
@@ -107,14 +111,17 @@ def _percentiles(times_ms: list[float]) -> tuple[float, float]:
     return float(np.percentile(times_ms, 50)), float(np.percentile(times_ms, 95))
 
 
-def time_backbone(net, frames, repeats: int, runtime=None) -> float:
-    """p50 ms of one backbone pass on one prepared frame (PyTorch eager unless given)."""
+def time_backbone(net, frames, repeats: int, runtime=None, *, prepare: bool = False) -> float:
+    """p50 ms of one backbone pass on one prepared frame (PyTorch eager unless given); with
+    ``prepare``, of preparing a VGA frame and its pass."""
     runtime = runtime if runtime is not None else TorchRuntime(net)
     x = prepare_frame(frames[0], net.input_spec)[None]
     out = []
     for i in range(repeats + 3):
         start = time.perf_counter()
-        runtime.encode(x)
+        runtime.encode(
+            prepare_frame(frames[i % len(frames)], net.input_spec)[None] if prepare else x
+        )
         if i >= 3:
             out.append((time.perf_counter() - start) * 1e3)
     return _percentiles(out)[0]
@@ -137,7 +144,8 @@ def onnx_forecaster(net, folder: Path) -> StreamingForecaster | None:
     except ImportError:
         return None
     model = LoadedModel(net=net, name="bench")
-    export_onnx(model, folder)
+    # As stream --runtime onnx's cached export: with the reduced graphs its cache runs.
+    export_onnx(model, folder, reduced=True)
     return StreamingForecaster.from_model(model, runtime=OnnxRuntime.from_dir(folder))
 
 
@@ -193,6 +201,14 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--no-onnx", action="store_true", help="leave the onnxruntime path out")
     parser.add_argument("--video-s", type=float, default=30.0, help="length of the test video")
+    parser.add_argument(
+        "--models",
+        nargs="+",
+        default=None,
+        metavar="TEXT",
+        help="only the models whose label contains one of these (default: all)",
+    )
+    parser.add_argument("--no-video", action="store_true", help="leave the end-to-end run out")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -203,26 +219,30 @@ def main() -> None:
         f"{torch.__version__}, {torch.get_num_threads()} threads\n"
     )
     print(
-        "| model | backbone p50 ms | cached p50 / p95 ms | cached / backbone | recomputed "
-        "p50 / p95 ms | forecasts/s | onnx encoder p50 ms | onnx cached p50 / p95 ms | "
-        "onnx cached / encoder | onnx forecasts/s |"
+        "| model | backbone p50 ms | frame p50 ms | cached p50 / p95 ms | cached / backbone | "
+        "cached / frame | recomputed p50 / p95 ms | forecasts/s | onnx encoder p50 ms | onnx "
+        "frame p50 ms | onnx cached p50 / p95 ms | onnx cached / encoder | onnx cached / frame "
+        "| onnx forecasts/s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     quickstart = None
     for label, backbone, b_args, f_args, h_args in MODELS:
         if args.quick and label not in QUICK:
             continue
+        if args.models and not any(m in label for m in args.models):
+            continue
         net = _net(backbone, b_args, f_args, h_args)
-        quickstart = quickstart or net
+        quickstart = net if label == MODELS[0][0] else quickstart
         n = max(8, repeats // 4) if backbone == "vgg16" else repeats
         frames = _frames(8)
         model = LoadedModel(net=net, name=label)
         base = time_backbone(net, frames, n)
+        frame = time_backbone(net, frames, n, prepare=True)
         cached = time_stream(StreamingForecaster.from_model(model, cache=True), frames, n)
         whole = time_stream(
             StreamingForecaster.from_model(model, cache=False), frames, max(5, n // 3)
         )
-        onnx = "- | - | - | -"
+        onnx = "- | - | - | - | - | -"
         if not args.no_onnx:
             with tempfile.TemporaryDirectory() as tmp:
                 f = onnx_forecaster(net, Path(tmp))
@@ -232,18 +252,23 @@ def main() -> None:
                     threads = torch.get_num_threads()
                     torch.set_num_threads(1)
                     encoder = time_backbone(net, frames, n, runtime=f.runtime)
+                    o_frame = time_backbone(net, frames, n, runtime=f.runtime, prepare=True)
                     o = time_stream(f, frames, n)
                     torch.set_num_threads(threads)
                     onnx = (
-                        f"{encoder:.2f} | {o[0]:.2f} / {o[1]:.2f} | {o[0] / encoder:.2f} | "
-                        f"{1e3 / o[0]:.0f}"
+                        f"{encoder:.2f} | {o_frame:.2f} | {o[0]:.2f} / {o[1]:.2f} | "
+                        f"{o[0] / encoder:.2f} | {o[0] / o_frame:.2f} | {1e3 / o[0]:.0f}"
                     )
         print(
-            f"| {label} | {base:.2f} | {cached[0]:.2f} / {cached[1]:.2f} | "
-            f"{cached[0] / base:.2f} | {whole[0]:.2f} / {whole[1]:.2f} | "
+            f"| {label} | {base:.2f} | {frame:.2f} | {cached[0]:.2f} / {cached[1]:.2f} | "
+            f"{cached[0] / base:.2f} | {cached[0] / frame:.2f} | {whole[0]:.2f} / {whole[1]:.2f} | "
             f"{1e3 / cached[0]:.0f} | {onnx} |",
             flush=True,
         )
+    if args.no_video:
+        return
+    # The quickstart net, also where --models left its row out.
+    quickstart = quickstart if quickstart is not None else _net(*MODELS[0][1:])
     r = end_to_end(quickstart, 10.0 if args.quick else args.video_s)
     print(
         f"\nend to end, resnet8 64px on a {r['video_s']:.0f} s 30 fps 640x480 mp4 resampled to "

@@ -110,6 +110,66 @@ def test_graphs_match_pytorch(backbone: str, fuser: str, head: str, tmp_path) ->
             runtime.encode(clip[0])
 
 
+@pytest.mark.parametrize("head", ["regression", "gaussian"])
+def test_the_reduced_graphs_run_the_concat_fusers_conv_per_frame(head: str, tmp_path) -> None:
+    net = build("resnet8", "concat", head)
+    paths = export_onnx(net, tmp_path, reduced=True)
+    assert {"encoder_reduced", "fuser_head_reduced"} <= set(paths)
+    runtime = OnnxRuntime.from_dir(tmp_path, threads=1)
+    assert runtime.reduces_frames
+    clip = window(net, batch=2)
+    with torch.no_grad():
+        expected = net(clip)
+        reduced = net.fuser.reduce_frames(net.backbone(clip).flatten(0, 1))
+    cached = runtime.encode_cached(clip.flatten(0, 1))
+    assert cached.shape == reduced.shape and max_diff(cached, reduced) <= TOL
+    prediction = runtime.fuse_cached(cached.unflatten(0, (2, NUM_FRAMES)))
+    assert max_diff(prediction, expected) <= TOL
+    assert_same_forecast(
+        runtime.decode(prediction), decode_forecast(net.head, expected, net.target_mean)
+    )
+
+
+def test_a_plain_export_or_a_fuser_without_a_per_frame_step_has_no_reduced_graphs(
+    tmp_path,
+) -> None:
+    export_onnx(build("resnet8", "concat", "gaussian"), tmp_path, reduced=True)
+    assert (tmp_path / "encoder_reduced.onnx").exists()
+    # Into the same folder: a plain export, then an LSTM fuser's, leave no reduced graph behind.
+    export_onnx(build("resnet8", "concat", "gaussian"), tmp_path)
+    assert not (tmp_path / "encoder_reduced.onnx").exists()
+    assert not OnnxRuntime.from_dir(tmp_path).reduces_frames
+    net = build("resnet8", "lstm", "gaussian")
+    paths = export_onnx(net, tmp_path, reduced=True)
+    assert "encoder_reduced" not in paths and "fuser_head_reduced" not in paths
+    runtime = OnnxRuntime.from_dir(tmp_path, threads=1)
+    assert not runtime.reduces_frames
+    clip = window(net, batch=1)
+    with torch.no_grad():
+        expected = net(clip)
+    # The cached entry points fall back to encode / fuse.
+    assert max_diff(runtime.fuse_cached(runtime.encode_cached(clip[0])[None]), expected) <= TOL
+
+
+def test_a_stream_on_the_reduced_graphs_gives_the_recomputed_forecasts(tmp_path) -> None:
+    from ttczoo.stream import StreamingForecaster
+
+    net = build("resnet8", "concat", "gaussian")
+    export_onnx(net, tmp_path, reduced=True)
+    cached = StreamingForecaster.from_runtime(OnnxRuntime.from_dir(tmp_path, threads=1))
+    whole = StreamingForecaster.from_runtime(OnnxRuntime.from_dir(tmp_path, threads=1), cache=False)
+    torch_stream = StreamingForecaster.from_model(LoadedModel(net, name="t"))
+    rng = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        frame = torch.randint(0, 256, (24, 32, 3), dtype=torch.uint8, generator=rng).numpy()
+        a, b, c = cached.push(frame), whole.push(frame), torch_stream.push(frame)
+        assert (a is None) == (b is None) == (c is None)
+        if a is not None:
+            for key in ("ttc_s", "ttc_lo", "ttc_hi"):
+                assert abs(getattr(a, key) - getattr(b, key)) <= TOL, key
+                assert abs(getattr(a, key) - getattr(c, key)) <= TOL, key
+
+
 # --- metadata and the runtime ---------------------------------------------------------------
 
 
@@ -321,6 +381,8 @@ def test_cached_export_exports_once_per_model(hazard_export) -> None:
     loaded, _ = hazard_export
     folder = cached_export(loaded)
     assert folder.parent.name == "exports" and folder.name.startswith("tiny-hazard-")
+    # The stream's cache: with the reduced graphs its cached path runs.
+    assert OnnxRuntime.from_dir(folder).reduces_frames
     stamp = (folder / "net.onnx").stat().st_mtime_ns
     assert cached_export(loaded) == folder
     assert (folder / "net.onnx").stat().st_mtime_ns == stamp

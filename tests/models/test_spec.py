@@ -71,3 +71,20 @@ def test_normalize_takes_uint8_rgb_clips_only() -> None:
         spec.normalize(torch.zeros(1, 1, 1, 8, 8, dtype=torch.uint8))
     with pytest.raises(TypeError, match="expected a uint8 clip, got dtype torch.float32"):
         spec.normalize(torch.zeros(1, 1, 3, 8, 8))
+
+
+def test_normalize_makes_its_constants_once_and_never_as_inference_tensors() -> None:
+    """Made once per spec and device (a stream normalises every frame), and made first inside
+    inference mode (a stream) they are still ordinary tensors that training may use."""
+    from ttczoo.models.spec import _constants
+
+    spec = InputSpec((4, 4), 1, (0.5,), (0.25,))
+    clip = torch.randint(0, 256, (1, 2, 3, 4, 4), dtype=torch.uint8)
+    with torch.inference_mode():
+        first = spec.normalize(clip)
+    made = _constants(spec, clip.device)
+    assert made is _constants(spec, clip.device)
+    assert not any(t.is_inference() for t in made if t is not None)
+    assert torch.equal(spec.normalize(clip), first)
+    gray = (clip.float() * torch.tensor([0.299, 0.587, 0.114]).view(1, 1, 3, 1, 1)).sum(2, True)
+    assert torch.allclose(first, (gray / 255 - 0.5) / 0.25, atol=1e-5)

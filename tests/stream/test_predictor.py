@@ -7,9 +7,12 @@ import cv2
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from tests.models.test_parts import CPU_RUNS, small_kwargs
-from ttczoo.models import create_model
+from ttczoo.models import InputSpec, TTCNet, create_model
+from ttczoo.models.fusers import ConcatFuser
+from ttczoo.models.heads import RegressionHead
 from ttczoo.models.parts import FUSERS, HEADS
 from ttczoo.stream import StreamingForecaster, TorchRuntime, prepare_frame
 from ttczoo.stream.model import LoadedModel
@@ -198,3 +201,56 @@ def test_the_torch_runtime_refuses_to_cache_a_window_backbone():
     assert not runtime.frame_wise
     with pytest.raises(TypeError, match="not frame-wise"):
         runtime.encode(torch.zeros(1, 3, 32, 32))
+
+
+def test_the_cache_holds_the_concat_fusers_reduced_maps():
+    # The concat fuser's per-frame conv runs once per frame, so the ring holds its channels.
+    torch.manual_seed(0)
+    net = with_mean(
+        create_model(
+            "resnet8",
+            "concat",
+            "gaussian",
+            num_frames=3,
+            backbone_args=TINY,
+            fuser_args={"reduced_channels": 4},
+            head_args={"hidden_features": 8},
+        )
+    )
+    stream = forecaster(net, cache=True)
+    assert stream.runtime.reduces_frames
+    assert_same_forecasts(net)
+    stream.push(frames(1)[0])
+    assert stream._ring[0].shape == (4, *net.fuser.feature_size)
+
+
+class _DoubledConcat(ConcatFuser):
+    """Overrides forward alone: its reduce_frames / fuse_reduced pair is no longer forward."""
+
+    def forward(self, x):
+        return 2 * super().forward(x)
+
+
+def test_a_fuser_that_overrides_forward_alone_is_cached_whole():
+    torch.manual_seed(0)
+    fuser = _DoubledConcat(128, 3, (1, 1), reduced_channels=4)
+    assert ConcatFuser(128, 3, (1, 1)).splits_frames() and not fuser.splits_frames()
+    net = with_mean(
+        TTCNet(
+            create_model("resnet8", "pool", "regression", backbone_args=TINY).backbone,
+            fuser,
+            RegressionHead(fuser.out_features, hidden_features=8),
+            num_frames=3,
+        )
+    )
+    assert not forecaster(net, cache=True).runtime.reduces_frames
+    assert len(assert_same_forecasts(net)) == 5
+
+
+@pytest.mark.parametrize("channels", [3, 1])
+def test_prepare_frame_is_the_specs_normalize_of_the_resized_frame_bit_for_bit(channels):
+    spec = InputSpec((20, 16), channels, (0.4,) * channels, (0.3,) * channels)
+    for frame in frames(3, size=(48, 64)):
+        x = torch.from_numpy(frame).permute(2, 0, 1)[None]
+        resized = F.interpolate(x, size=(20, 16), mode="bilinear", antialias=True)
+        assert torch.equal(prepare_frame(frame, spec), spec.normalize(resized[None])[0, 0])

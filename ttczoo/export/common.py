@@ -4,6 +4,12 @@
     fuser_head  features (B, T', C', h, w) cached maps   -> prediction (B, K)
     net         clip (B, T, C, H, W) normalised float    -> prediction (B, K)
 
+and, on request (``reduced``: the stream cache's exports), the same split with the fuser's
+per-frame step (the concat fuser's conv) in the encoder, run once per frame by a stream:
+
+    encoder_reduced     frames (n, C, H, W)             -> reduced (n, R, h, w)
+    fuser_head_reduced  reduced (B, T', R, h, w)        -> prediction (B, K)
+
 Decoding (seconds, interval, P(event)) stays in PyTorch: the head's readings use operators
 (``searchsorted``, ``ndtri``) the graphs need not carry, and the level is chosen at run time. So
 an export folder holds the head's weights (``head.safetensors``) and enough of its arguments
@@ -36,6 +42,8 @@ __all__ = [
     "ExportError",
     "FrameEncoder",
     "FuserHead",
+    "ReducedEncoder",
+    "ReducedFuserHead",
     "Graph",
     "as_loaded",
     "build_head",
@@ -91,6 +99,30 @@ class FuserHead(nn.Module):
         return self.head(self.fuser(features))
 
 
+class ReducedEncoder(nn.Module):
+    """Backbone then the fuser's per-frame step: ``(n, C, H, W) -> (n, R, h, w)``."""
+
+    def __init__(self, backbone: nn.Module, fuser: nn.Module) -> None:
+        super().__init__()
+        self.backbone = backbone
+        self.fuser = fuser
+
+    def forward(self, frames: Tensor) -> Tensor:
+        return self.fuser.reduce_frames(self.backbone.forward_frames(frames))
+
+
+class ReducedFuserHead(nn.Module):
+    """The rest of the fuser, then the head: ``(B, T', R, h, w) -> (B, K)``."""
+
+    def __init__(self, fuser: nn.Module, head: nn.Module) -> None:
+        super().__init__()
+        self.fuser = fuser
+        self.head = head
+
+    def forward(self, reduced: Tensor) -> Tensor:
+        return self.head(self.fuser.fuse_reduced(reduced))
+
+
 @dataclass(frozen=True)
 class Graph:
     """One graph to export.
@@ -140,8 +172,10 @@ def part_label(kind: str, module: nn.Module) -> str:
     return f"{kind} {name!r} ({cls})" if name else f"{kind} {cls} (not registered)"
 
 
-def graphs_of(net: TTCNet, seed: int = 0) -> list[Graph]:
-    """The graphs of ``net``: ``encoder`` (frame-wise backbones only), ``fuser_head``, ``net``.
+def graphs_of(net: TTCNet, seed: int = 0, *, reduced: bool = False) -> list[Graph]:
+    """The graphs of ``net``: ``encoder`` (frame-wise backbones only), ``fuser_head``, ``net``;
+    with ``reduced`` also ``encoder_reduced`` and ``fuser_head_reduced`` where the backbone is
+    frame-wise and the fuser has a per-frame step (:meth:`Fuser.splits_frames`).
 
     Traced with batch 2 and checked with batch 1, so a batch size baked into a shape shows.
     """
@@ -186,7 +220,47 @@ def graphs_of(net: TTCNet, seed: int = 0) -> list[Graph]:
     graphs.append(
         Graph("net", net, "clip", "prediction", "batch", example, check, prediction, backbone)
     )
+    splits = getattr(net.fuser, "splits_frames", None)  # a Fuser's; any other module has none
+    if reduced and net.backbone.frame_wise and callable(splits) and splits():
+        graphs += _reduced_graphs(net, (example, check), (features, check_features), prediction)
     return graphs
+
+
+def _reduced_graphs(
+    net: TTCNet, clips: tuple[Tensor, Tensor], features: tuple[Tensor, Tensor], prediction: Tensor
+) -> list[Graph]:
+    """``encoder_reduced`` and ``fuser_head_reduced``, on the example and check windows (and
+    their backbone features) of :func:`graphs_of`."""
+
+    def reduce(maps: Tensor) -> Tensor:
+        with torch.no_grad():
+            return net.fuser.reduce_frames(maps.flatten(0, 1)).unflatten(0, maps.shape[:2])
+
+    example, check = reduce(features[0]), reduce(features[1])
+    return [
+        Graph(
+            "encoder_reduced",
+            ReducedEncoder(net.backbone, net.fuser).eval(),
+            "frames",
+            "reduced",
+            "n",
+            clips[0].flatten(0, 1),
+            clips[1].flatten(0, 1),
+            check.flatten(0, 1),
+            (("backbone", net.backbone), ("fuser", net.fuser)),
+        ),
+        Graph(
+            "fuser_head_reduced",
+            ReducedFuserHead(net.fuser, net.head).eval(),
+            "reduced",
+            "prediction",
+            "batch",
+            example,
+            check,
+            prediction,
+            (("fuser", net.fuser), ("head", net.head)),
+        ),
+    ]
 
 
 def check_close(graph: Graph, file: str, run: Callable[[Tensor], Tensor]) -> float:

@@ -156,6 +156,7 @@ def export_onnx(
     *,
     architecture: Mapping[str, Any] | None = None,
     opset: int = DEFAULT_OPSET,
+    reduced: bool = False,
 ) -> dict[str, Path]:
     """Write a model's ONNX graphs, head weights and ``export.json`` into ``out_dir``.
 
@@ -166,10 +167,13 @@ def export_onnx(
         architecture: ``create_model``'s arguments, recorded in the metadata (default: the zoo
             manifest's, else the part names).
         opset: ONNX opset.
+        reduced: Also write ``encoder_reduced.onnx`` and ``fuser_head_reduced.onnx`` where the
+            fuser has a per-frame step (the concat fuser's conv), so that a stream runs it once
+            per frame (:func:`cached_export` does, for ``stream --runtime onnx``).
 
     Returns:
-        ``{"encoder"?, "fuser_head", "net", "head", "metadata": path}`` (no ``encoder`` for a
-        non-frame-wise backbone).
+        ``{"encoder"?, "fuser_head", "net", "encoder_reduced"?, "fuser_head_reduced"?, "head",
+        "metadata": path}`` (no ``encoder`` for a non-frame-wise backbone).
 
     Raises:
         ExportError: A part that does not export (named, with why) or whose graph differs from
@@ -179,7 +183,7 @@ def export_onnx(
     net = loaded.net.eval()
     folder = start_folder(out_dir)
     metadata = export_metadata(loaded, fmt="onnx", opset=opset, architecture=architecture)
-    graphs = graphs_of(net)
+    graphs = graphs_of(net, reduced=reduced)
     metadata["head"] = write_head(net.head, folder, loaded.horizon_s, float(net.target_mean))
     metadata["graphs"] = {g.name: graph_entry(g, ".onnx") for g in graphs}
     props = {k: json.dumps(v) for k, v in metadata.items()}
@@ -187,9 +191,10 @@ def export_onnx(
     for graph in graphs:
         _export_graph(graph, folder, opset, {**props, "graph": json.dumps(graph.name)})
         paths[graph.name] = folder / f"{graph.name}.onnx"
-    stale = folder / "encoder.onnx"
-    if "encoder" not in paths and stale.exists():  # an earlier export's, of another model
-        stale.unlink()
+    for name in ("encoder", "encoder_reduced", "fuser_head_reduced"):
+        stale = folder / f"{name}.onnx"
+        if name not in paths and stale.exists():  # an earlier export's, of another model
+            stale.unlink()
     paths["head"] = folder / metadata["head"]["weights"]
     paths["metadata"] = write_metadata(folder, metadata)
     return paths
@@ -210,6 +215,8 @@ def _fingerprint(loaded: LoadedModel, opset: int) -> str:
         opset,
         ttczoo.__version__,
         torch.__version__,
+        # Cached exports hold the reduced graphs too: a folder from before them is not reused.
+        "reduced",
     ]
     digest.update(json.dumps(described).encode())
     for key, value in sorted(loaded.net.state_dict().items()):
@@ -229,7 +236,7 @@ def cached_export(loaded: LoadedModel, *, opset: int = DEFAULT_OPSET) -> Path:
     # Into a sibling first, renamed when complete: an interrupted export leaves no half folder.
     partial = Path(tempfile.mkdtemp(prefix=f".{safe}-", dir=folder.parent))
     try:
-        export_onnx(loaded, partial, opset=opset)
+        export_onnx(loaded, partial, opset=opset, reduced=True)
         partial.rename(folder)
     except OSError:  # another process finished the same export first
         if not (folder / "export.json").is_file():

@@ -4,6 +4,10 @@
     fuse:   (B, T', C', h, w) cached feature maps -> (B, K)          fuser_head.onnx
     whole:  (B, T, C, H, W) normalised window     -> (B, K)          net.onnx
 
+and, where the export has them (the stream cache's do), the cached split with the fuser's
+per-frame step in the encoder: ``encode_cached`` (encoder_reduced.onnx) and ``fuse_cached``
+(fuser_head_reduced.onnx); else those two are ``encode`` and ``fuse``.
+
 Torch tensors in and out. Besides the graphs it holds what a forecaster needs to decode: the head
 rebuilt from ``export.json`` and ``head.safetensors``, the target mean, the input spec, frames,
 stride, fps, horizon, level and alarm threshold.
@@ -53,6 +57,10 @@ class OnnxRuntime:
     ) -> None:
         self.folder, self.metadata, self.head, self.threads = folder, metadata, head, threads
         self.frame_wise = bool(metadata["frame_wise"]) and "encoder" in metadata["graphs"]
+        #: True when the fuser's per-frame step runs in ``encode_cached``, not ``fuse_cached``.
+        self.reduces_frames = self.frame_wise and all(
+            g in metadata["graphs"] for g in ("encoder_reduced", "fuser_head_reduced")
+        )
         self.model_name: str = metadata["name"]
         self.input_spec: InputSpec = input_spec_of(metadata)
         self.num_frames = int(metadata["num_frames"])
@@ -128,6 +136,19 @@ class OnnxRuntime:
     def whole(self, clip: Tensor) -> Tensor:
         """``(B, T, C, H, W)`` normalised window -> prediction ``(B, K)``."""
         return self._run("net", clip)
+
+    def encode_cached(self, frames: Tensor) -> Tensor:
+        """``(n, C, H, W)`` -> what a forecaster caches per frame: the encoder's maps, after the
+        fuser's per-frame step where the export has it."""
+        if not self.reduces_frames:
+            return self.encode(frames)
+        return self._run("encoder_reduced", frames)
+
+    def fuse_cached(self, cached: Tensor) -> Tensor:
+        """A window ``(B, T', ...)`` of :meth:`encode_cached`'s maps -> prediction ``(B, K)``."""
+        if not self.reduces_frames:
+            return self.fuse(cached)
+        return self._run("fuser_head_reduced", cached)
 
     def decode(self, prediction: Tensor, *, level: float | None = None) -> Forecast:
         """A prediction in seconds, interval (at ``level``, default the export's) and P(event)."""

@@ -72,6 +72,27 @@ class Fuser(nn.Module):
                 f"got {x.shape[3]}x{x.shape[4]} (is the input image size the backbone's?)"
             )
 
+    def reduce_frames(self, maps: Tensor) -> Tensor:
+        """The per-frame first step of ``forward``, ``(n, C', h, w) -> (n, ...)``; none here."""
+        return maps
+
+    def fuse_reduced(self, reduced: Tensor) -> Tensor:
+        """The rest of ``forward``, on a window ``(B, T', ...)`` of :meth:`reduce_frames`'s maps."""
+        return self(reduced)
+
+    def splits_frames(self) -> bool:
+        """True when ``forward`` is :meth:`reduce_frames` then :meth:`fuse_reduced`, so a stream
+        may run the first once per frame and cache its output."""
+
+        def owner(name: str) -> type:
+            return next(c for c in type(self).__mro__ if name in c.__dict__)
+
+        # A subclass that overrides forward alone no longer equals the pair it inherits.
+        forward = owner("forward")
+        return owner("reduce_frames") is not Fuser and all(
+            issubclass(owner(name), forward) for name in ("reduce_frames", "fuse_reduced")
+        )
+
 
 @FUSERS.register("concat")
 class ConcatFuser(Fuser):
@@ -103,9 +124,23 @@ class ConcatFuser(Fuser):
         """``(B, T', C', h, w) -> (B, T' * reduced_channels * h * w)``, oldest frame first."""
         self.check_input(x)
         b, t = x.shape[:2]
-        y = self.conv(x.reshape(b * t, *x.shape[2:]))
+        y = self.reduce_frames(x.reshape(b * t, *x.shape[2:]))
         # Row-major reshape: per frame C,h,w order, frames consecutive -- torch.cat of flattens.
         return y.reshape(b, -1)
+
+    def reduce_frames(self, maps: Tensor) -> Tensor:
+        """The shared conv on each frame: ``(n, C', h, w) -> (n, reduced_channels, h, w)``."""
+        return self.conv(maps)
+
+    def fuse_reduced(self, reduced: Tensor) -> Tensor:
+        """``(B, T', reduced_channels, h, w) -> (B, out_features)``: the concatenation alone."""
+        expected = (self.num_frames, self.conv.out_channels, *self.feature_size)
+        if reduced.ndim != 5 or tuple(reduced.shape[1:]) != expected:
+            raise ValueError(
+                f"ConcatFuser.fuse_reduced expects reduced maps (B, *{expected}), got shape "
+                f"{tuple(reduced.shape)}"
+            )
+        return reduced.reshape(reduced.shape[0], -1)
 
 
 @FUSERS.register("pool")

@@ -8,6 +8,7 @@ them into the backbone's float input in one batched pass:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import torch
@@ -74,18 +75,29 @@ class InputSpec:
         if clip.dtype != torch.uint8:
             raise TypeError(f"expected a uint8 clip, got dtype {clip.dtype}")
         b, t, _, h, w = clip.shape
+        gray, mean, std = _constants(self, clip.device)
         x = clip.reshape(b * t, 3, h, w).float()
-        if self.channels == 1:
+        if gray is not None:
             # Gray before resizing: both are linear, and resizing one channel is 3x cheaper.
-            weights = x.new_tensor(_GRAY_WEIGHTS).view(1, 3, 1, 1)
-            x = (x * weights).sum(dim=1, keepdim=True)
+            x = (x * gray).sum(dim=1, keepdim=True)
         if (h, w) != self.image_size:
             x = F.interpolate(
                 x, size=self.image_size, mode="bilinear", align_corners=False, antialias=True
             )
-        mean = x.new_tensor(self.mean).view(1, -1, 1, 1) * 255.0
-        std = x.new_tensor(self.std).view(1, -1, 1, 1) * 255.0
         # (x/255 - mean)/std == (x - 255 mean)/(255 std): one fewer pass over the clip; in place,
         # as x is this call's own copy (the float conversion or the resize made it).
         x = x.sub_(mean).div_(std)
         return x.reshape(b, t, self.channels, *self.image_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _constants(spec: InputSpec, device: torch.device) -> tuple[Tensor | None, Tensor, Tensor]:
+    """``normalize``'s gray weights (None for RGB), 255·mean and 255·std on ``device``, made once
+    per spec and device: building them costs a stream a tenth of a small net's frame."""
+    with torch.inference_mode(False):  # kept for calls outside inference mode too
+        gray = None
+        if spec.channels == 1:
+            gray = torch.tensor(_GRAY_WEIGHTS, device=device).view(1, 3, 1, 1)
+        mean = torch.tensor(spec.mean, device=device).view(1, -1, 1, 1) * 255.0
+        std = torch.tensor(spec.std, device=device).view(1, -1, 1, 1) * 255.0
+    return gray, mean, std

@@ -122,6 +122,10 @@ class StreamingForecaster:
         #: Frames a window spans, at the model's rate.
         self.span = (num_frames - 1) * frame_stride + 1
         self._ring: deque[Tensor] = deque(maxlen=self.span)
+        # What the ring holds per frame and how a window of it is fused: the runtime's own
+        # cached split where it has one (the fuser's per-frame step once per frame).
+        self._encode = getattr(runtime, "encode_cached", runtime.encode)
+        self._fuse = getattr(runtime, "fuse_cached", runtime.fuse)
 
     @classmethod
     def from_model(
@@ -186,11 +190,11 @@ class StreamingForecaster:
         start = time.perf_counter()
         x = prepare_frame(frame, self.input_spec, self.store_size)
         # Cached: keep the frame's feature map; else the prepared frame, for a whole-window pass.
-        self._ring.append(self.runtime.encode(x[None])[0] if self.cache else x)
+        self._ring.append(self._encode(x[None])[0] if self.cache else x)
         if not self.ready:
             return None
         window = torch.stack(list(self._ring)[:: self.frame_stride])[None]
-        prediction = self.runtime.fuse(window) if self.cache else self.runtime.whole(window)
+        prediction = self._fuse(window) if self.cache else self.runtime.whole(window)
         f = decode_forecast(
             self.head,
             prediction.float(),
