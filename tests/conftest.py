@@ -5,6 +5,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+# Imported here, outside any test: lightning gives its loggers a StreamHandler bound to the
+# sys.stderr of the moment it is first imported; inside a test that is capsys's, closed after it,
+# and every later log line would be a "Logging error" traceback (a test file run alone).
+import lightning  # noqa: F401
 import numpy as np
 import pytest
 

@@ -683,7 +683,7 @@ def test_add_refuses_what_is_no_run_checkpoint(run, tmp_path) -> None:
     args = {"description": "x", "licence": "x", "citation": "x", "zoo_dir": tmp_path / "zoo"}
     with pytest.raises(ZooError, match=r"name 'noseparator' must look like architecture.tag"):
         add_checkpoint(run.ckpt, name="noseparator", **args)
-    with pytest.raises(ZooError, match="checkpoint not found: .*nope.ckpt"):
+    with pytest.raises(ZooError, match="checkpoint .*nope.ckpt: no such file"):
         add_checkpoint(tmp_path / "nope.ckpt", name="a.b", **args)
     plain = tmp_path / "plain.ckpt"
     torch.save({"state_dict": {}}, plain)

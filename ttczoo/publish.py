@@ -364,7 +364,8 @@ def add_checkpoint(
             f"zoo entry name {name!r} must look like architecture.tag (letters, digits, '_.+-')"
         )
     if not checkpoint.is_file():
-        raise ZooError(f"checkpoint not found: {checkpoint}")
+        what = "is a folder, not a checkpoint file" if checkpoint.is_dir() else "no such file"
+        raise ZooError(f"checkpoint {checkpoint}: {what}")
     try:
         ckpt = read_checkpoint(checkpoint)
     except (OSError, ValueError) as e:  # another format, truncated, or a pickle that runs code

@@ -35,6 +35,57 @@ def _world_args() -> list[str]:
     return args
 
 
+def _usage_error(argv: list[str], capsys) -> str:
+    """The stderr of ``main(argv)``, which must exit 2."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2
+    return capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--detection", "maybe"], "argument --detection: expected true or false"),
+        (["--person_height_m", "-1"], "argument --person_height_m: must be positive, got -1"),
+        (["--min_iou", "5"], "argument --min_iou: must be in [0, 1], got 5"),
+        (["--distance_noise_m", "-0.1"], "argument --distance_noise_m: must be 0 or more"),
+        (["--split", "dev"], "argument --split: invalid choice: 'dev'"),
+        (["--methods", "cv-boxx"], "--methods cv-boxx: unknown method; choose from constant,"),
+        (["--models", "resnet8_concat6.synht"], "--models resnet8_concat6.synht: unknown zoo"),
+    ],
+)
+def test_bad_values_are_usage_errors_naming_the_option_before_any_data(args, message, capsys):
+    err = _usage_error(["baseline", "--data.source", "SyntheticWorld", *args], capsys)
+    assert err.startswith("error: ") and message in err
+    assert "usage:" not in err  # one line, not argparse's usage block
+    if "cv-boxx" in args:
+        assert "hint: did you mean cv-box?" in err
+    if "--models" in args:
+        assert "did you mean resnet8_concat6.synth" in err
+
+
+def test_without_a_data_source_it_says_how_to_give_one(capsys):
+    err = _usage_error(["baseline", "--methods", "constant"], capsys)
+    assert err.startswith("error: no data given")
+    assert "--config" in err and "--data.source" in err
+
+
+def test_an_out_that_cannot_be_written_exits_2_before_any_work(tmp_path, capsys):
+    source = ["baseline", "--data.source", "SyntheticWorld"]  # no world: it fails first
+    (tmp_path / "file").write_text("")
+    (tmp_path / "bo").mkdir()
+    (tmp_path / "bo" / "cv-box").write_text("")  # a later method's folder is a file
+    for out, message in (
+        ("/proc/x", "--out /proc/x: cannot write in /proc"),
+        (tmp_path / "file", f"--out {tmp_path / 'file'}: is a file, not a folder"),
+        (tmp_path / "file" / "x", f"{tmp_path / 'file'} is a file, not a folder"),
+        (tmp_path / "bo", f"{tmp_path / 'bo' / 'cv-box'} (cv-box's run folder) is a file"),
+    ):
+        assert message in _usage_error([*source, "--out", str(out)], capsys)
+    assert [p.name for p in (tmp_path / "bo").iterdir()] == ["cv-box"]  # no constant/ made
+
+
 def test_every_method_is_a_row_beside_the_constant_baseline(world_home, capsys):
     main(["baseline", *_world_args(), "--model.num_frames", "3"])
     out = capsys.readouterr().out
@@ -74,8 +125,9 @@ def test_out_writes_a_run_folder_per_method_with_the_printed_figures(world_home,
 def test_a_chosen_method_and_its_errors(world_home, tmp_path, capsys):
     main(["baseline", *_world_args(), "--methods", "cv-box"])
     assert [line.split()[0] for line in capsys.readouterr().out.splitlines()[3:]] == ["cv-box"]
-    with pytest.raises(SystemExit, match="unknown method.*cv-magic"):
+    with pytest.raises(SystemExit) as e:
         main(["baseline", *_world_args(), "--methods", "cv-magic"])
+    assert e.value.code == 2 and "--methods cv-magic: unknown method" in capsys.readouterr().err
     path = write_h5(tmp_path / "w.h5")
     source = ["--data.source", "H5Windows", "--data.source.files", f"{{test: {path}}}"]
     with pytest.raises(SystemExit, match="needs recordings with person boxes"):

@@ -292,6 +292,14 @@ def h5_source(path) -> list[str]:
 def test_a_missing_recordings_folder(tmp_path, capsys):
     err = error_of(capsys, *recordings_source(tmp_path / "nowhere"), code=1)
     assert f"recordings folder {tmp_path / 'nowhere'} does not exist" in err and "hint:" in err
+    (tmp_path / "file").write_text("x")
+    err = error_of(capsys, *recordings_source(tmp_path / "file"), code=1)
+    assert f"recordings folder {tmp_path / 'file'} is a file, not a folder" in err
+
+
+def test_a_horizon_shorter_than_a_frame_is_a_usage_error(recordings, capsys):
+    err = error_of(capsys, *recordings_source(recordings), "--data.horizon_s=-1", code=2)
+    assert "data.horizon_s must span at least one frame (1/fps = 0.1 s), got -1.0" in err
 
 
 def test_an_incomplete_recording_is_reported_not_left_out(recordings, capsys):
@@ -372,6 +380,11 @@ def test_bad_options_and_values_are_usage_errors_named_before_anything_is_read(t
     recs = recordings_source(tmp_path)  # never the default world, if an error is missed
     assert "--data.batchsize" in error_of(capsys, *recs, "--data.batchsize", "4", code=2)
     bad.write_text("data: {source: [\n")
-    assert f"config file {bad}: while parsing" in error_of(capsys, "--config", str(bad), code=2)
+    err = error_of(capsys, "--config", str(bad), code=2)
+    assert f"--config {bad}: not valid YAML: " in err and "line 2" in err
     missing = tmp_path / "gone.yaml"
-    assert f"config file {missing} does not exist" in error_of(capsys, "-c", str(missing), code=2)
+    assert f"--config {missing}: no such file" in error_of(capsys, "-c", str(missing), code=2)
+    bad.write_text("hello\n")  # YAML, but no mapping of options: once read as {hello: None}
+    assert f"--config {bad}: not a YAML mapping" in error_of(capsys, "-c", str(bad), code=2)
+    bad.write_text("")
+    assert f"--config {bad}: empty" in error_of(capsys, "-c", str(bad), code=2)

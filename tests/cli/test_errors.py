@@ -86,6 +86,24 @@ def test_an_image_size_the_backbone_cannot_take_fails_before_the_world_is_made(h
     assert not any(Path(os.environ["TTCZOO_HOME"]).iterdir())
 
 
+@pytest.mark.parametrize(
+    ("command", "option", "value", "says"),
+    [
+        ("predict", "--prediction_writer.output", "/proc/x/p.csv", "cannot write in /proc"),
+        ("predict", "--prediction_writer.output", ".", "is a folder; give a file name"),
+        ("predict", "--prediction_writer.output", "cfg.yaml/p.csv", "cfg.yaml is a file, not a"),
+        ("test", "--test_results.output", "cfg.yaml", "is a file, not a folder"),
+    ],
+)
+def test_an_output_that_cannot_be_written_fails_before_the_data(
+    here, capsys, command, option, value, says
+):
+    (here / "cfg.yaml").write_text("model: {num_frames: 3}\n")
+    code, err = _fails([command, *NO_DATA, *TINY_MODEL_ARGS, option, value], capsys)
+    assert code == 2 and f"error: {option} {value}: " in err and says in err, err
+    _nothing_made(here)
+
+
 def test_a_yaml_syntax_error_names_the_file_and_line(here, capsys):
     (here / "bad.yaml").write_text("model:\n  num_frames: [3\n")
     code, err = _fails(["fit", "--config", "bad.yaml"], capsys)
@@ -99,6 +117,9 @@ def test_a_config_file_that_is_missing_or_binary_is_named(here, capsys):
     (here / "binary.yaml").write_bytes(b"\xff\xfe\x00\x81")
     code, err = _fails(["fit", "--config", "binary.yaml"], capsys)
     assert code == 2 and "--config binary.yaml: not a text file" in err
+    (here / "text.txt").write_text("hello\n")
+    code, err = _fails(["fit", "--config", "text.txt"], capsys)
+    assert code == 2 and "--config text.txt: not a YAML mapping of options" in err
 
 
 def test_a_misspelt_key_names_the_config_file_that_holds_it(here, capsys):

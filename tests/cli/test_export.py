@@ -111,8 +111,10 @@ def test_torchscript(tmp_path, capsys) -> None:
         "fuser_head.pt",
         "net.pt",
     }
-    with pytest.raises(SystemExit, match="^error: --opset is for --format onnx$"):
+    with pytest.raises(SystemExit) as exit_info:
         main(["export", str(checkpoint), "--format", "torchscript", "--opset", "18"])
+    assert exit_info.value.code == 2
+    assert capsys.readouterr().err == "error: --opset is for --format onnx\n"
 
 
 @pytest.mark.parametrize(
@@ -121,13 +123,66 @@ def test_torchscript(tmp_path, capsys) -> None:
         ("zoo:no_such_entry", r"^error: zoo:no_such_entry: unknown zoo entry"),
         ("absent.ckpt", r"^error: absent\.ckpt: no such checkpoint file"),
         ("garbage.ckpt", r"^error: .*garbage\.ckpt: not a readable ttczoo checkpoint"),
+        ("runs_folder", r"^error: runs_folder: is a folder, not a checkpoint file"),
     ],
 )
 def test_a_bad_model_is_one_message_and_a_failure(model, message, tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     (tmp_path / "garbage.ckpt").write_bytes(b"not a checkpoint")
+    (tmp_path / "runs_folder").mkdir()
     # SystemExit with a message: Python prints it alone (no traceback) and exits with 1.
     with pytest.raises(SystemExit, match=message) as exit_info:
         main(["export", model])
     assert isinstance(exit_info.value.code, str)
     assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--opset", "1"], "error: --opset 1: opset must be >= 11"),
+        (["--opset", "-5"], "error: --opset -5: opset must be >= 11"),
+        (["--opset", "0"], "error: --opset 0: opset must be >= 11"),
+        (["--opset", "99"], "error: --opset 99: opset must be <= "),
+        (["--opset", "x"], "error: python -m ttczoo export: argument --opset: invalid int value"),
+        (["--format", "tflite"], "error: python -m ttczoo export: argument --format: invalid"),
+        (["--out", "afile"], "error: --out afile: is a file, not a folder"),
+        (["--out", "afile/x"], "error: --out afile/x: afile is a file, not a folder"),
+    ],
+)
+def test_a_bad_argument_is_one_line_exit_2_and_writes_nothing(
+    args, says, tmp_path, monkeypatch, capsys
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("a file, not a folder")
+    out = ["--out", "X"] if "--out" not in args else []
+    with pytest.raises(SystemExit) as exit_info:
+        main(["export", f"zoo:{ENTRY}", *out, *args])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2, err
+    assert err.splitlines()[0].startswith(says), err
+    assert "usage:" not in err and len(err.splitlines()) <= 2, err
+    assert [p.name for p in tmp_path.iterdir()] == ["afile"], "nothing written"
+
+
+def test_a_failed_export_leaves_the_out_folder_as_it_was(tmp_path, monkeypatch, capsys) -> None:
+    import ttczoo.export.onnx as onnx_export
+
+    checkpoint = write_checkpoint(tmp_path / "tiny.ckpt")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    main(["export", str(checkpoint), "--out", str(out / "done")])
+    before = {p.name: p.read_bytes() for p in (out / "done").iterdir()}
+
+    def fails(*args, **kwargs):
+        raise RuntimeError("the exporter broke")
+
+    # After the head's weights: the step that used to leave head.safetensors behind.
+    monkeypatch.setattr(onnx_export, "_to_onnx", fails)
+    for target in (out, out / "done", tmp_path / "new" / "deeper"):
+        with pytest.raises(SystemExit, match="cannot export .*the exporter broke"):
+            main(["export", str(checkpoint), "--out", str(target)])
+    assert sorted(p.name for p in out.iterdir()) == ["done", "notes.txt"]
+    assert {p.name: p.read_bytes() for p in (out / "done").iterdir()} == before
+    assert not (tmp_path / "new").exists(), "folders made for the export are removed"

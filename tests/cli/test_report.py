@@ -111,3 +111,91 @@ def test_reading_runs_needs_neither_torch_nor_lightning():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"
+
+
+def _exit(argv: list[str], capsys) -> tuple[int, str]:
+    """The exit status of ``main(argv)``, which must fail, and its error line(s)."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    if isinstance(e.value.code, str):  # SystemExit("error: ..."): Python prints it, exit 1
+        return 1, e.value.code
+    return e.value.code, capsys.readouterr().err
+
+
+def test_bad_arguments_are_one_line_without_the_usage_block(tmp_path, capsys):
+    code, err = _exit(["report", str(tmp_path), "--bootstrap", "x"], capsys)
+    assert code == 2 and err.startswith("error: python -m ttczoo report: argument --bootstrap")
+    assert "usage:" not in err
+
+
+def test_an_out_that_cannot_be_written_exits_2_before_reading(inputs, tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    for out, message in (
+        (tmp_path / "file", f"--out {tmp_path / 'file'}: is a file, not a folder"),
+        ("/proc/x", "--out /proc/x: cannot write in /proc"),
+    ):
+        code, err = _exit(["report", *inputs, "--out", str(out)], capsys)
+        assert code == 2 and err.startswith(f"error: {message}")
+
+
+@pytest.mark.parametrize("bootstrap", ["0", "20"])
+@pytest.mark.parametrize("broken", ["empty", "missing"])
+def test_a_run_without_its_predictions_is_a_data_error_writing_nothing(
+    tmp_path, capsys, broken, bootstrap
+):
+    write_run(tmp_path / "a", method="a")
+    predictions = write_run(tmp_path / "b", method="b") / "test_predictions.csv"
+    if broken == "empty":
+        predictions.write_text("")
+    else:
+        predictions.unlink()
+    out = tmp_path / "report"
+    argv = ["report", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(out)]
+    code, err = _exit([*argv, "--bootstrap", bootstrap], capsys)
+    assert code == 1 and err.startswith(f"error: {predictions}: ")
+    assert not out.exists()  # no table_ii/table_iii without runs.json
+
+
+def test_a_failure_while_writing_leaves_the_previous_report(inputs, tmp_path, monkeypatch, capsys):
+    import ttczoo.report.compose
+
+    out = tmp_path / "report"
+    main(["report", *inputs, "--out", str(out), "--bootstrap", "0"])
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def broken_plot(rows, path):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(ttczoo.report.compose, "plot_buckets", broken_plot)
+    with pytest.raises(SystemExit):
+        main(["report", *inputs[:1], "--out", str(out), "--bootstrap", "0"])
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # no hidden folder left
+
+
+def test_an_out_inside_a_run_found_below_an_input_exits_2_writing_nothing(tmp_path, capsys):
+    write_run(tmp_path / "rr" / "constant", method="constant", seed=None)
+    write_run(tmp_path / "rr" / "cv-box", method="cv-box", seed=None, error_s=0.8)
+    sweep = write_sweep(tmp_path / "rr" / "frames", frames=(2, 3), seeds=(0,))
+    for out, kind, folder in (
+        (tmp_path / "rr" / "constant", "is the run", tmp_path / "rr" / "constant"),
+        (tmp_path / "rr" / "cv-box" / "r", "is inside the run", tmp_path / "rr" / "cv-box"),
+        (sweep / "report", "is inside the sweep", sweep),
+    ):
+        code, err = _exit(["report", str(tmp_path / "rr"), "--out", str(out)], capsys)
+        assert code == 2 and err.startswith(f"error: --out {out} {kind} folder {folder}")
+    assert sorted(p.name for p in (tmp_path / "rr" / "constant").iterdir()) == [
+        "test_metrics.json",
+        "test_predictions.csv",
+    ]
+    assert not (tmp_path / "rr" / "cv-box" / "r").exists() and not (sweep / "report").exists()
+
+
+def test_a_run_given_twice_is_named_as_such(tmp_path, capsys):
+    run = write_run(tmp_path / "rr" / "a", method="a")
+    out = str(tmp_path / "report")
+    code, err = _exit(["report", str(run), str(run), "--out", out], capsys)
+    assert code == 2 and err.startswith(f"error: input {run} is given twice")
+    code, err = _exit(["report", str(tmp_path / "rr"), str(run), "--out", out], capsys)
+    assert code == 2
+    assert err.startswith(f"error: the run {run} is read from two inputs, {tmp_path / 'rr'} and")
+    assert not (tmp_path / "report").exists()

@@ -143,8 +143,8 @@ def test_a_video_that_breaks_mid_way_keeps_complete_files_and_names_the_frame(tm
         (["seq", "--model", "zoo:no_such_entry"], "error: zoo:no_such_entry"),
         (["seq", "--model", "nothing.ckpt"], "error: nothing.ckpt: no such checkpoint file"),
         (["seq", "--model", "notes.ckpt"], "error: notes.ckpt: not a readable ttczoo checkpoint"),
+        (["seq", "--model", "seq"], "error: seq: is a folder, not a checkpoint file"),
         (["seq", "--show"], "error: --show needs"),
-        (["seq", "--out", "overlay.gif"], "error: overlay.gif: cannot write a .gif video"),
     ],
 )
 def test_bad_input_is_one_message(tmp_path, monkeypatch, args, says):
@@ -156,6 +156,48 @@ def test_bad_input_is_one_message(tmp_path, monkeypatch, args, says):
     with pytest.raises(SystemExit) as info:
         main(["stream", *args, "--quiet"])
     assert str(info.value).startswith(says), str(info.value)
+
+
+def _no_gpu() -> str:
+    """A CUDA device this machine does not have."""
+    import torch
+
+    return f"cuda:{torch.cuda.device_count()}"
+
+
+@pytest.mark.parametrize(
+    "args, says",
+    [
+        (["--bogus"], "error: python -m ttczoo stream: unrecognized arguments: --bogus"),
+        (["--source_fps", "0"], "argument --source_fps: must be positive, got 0"),
+        (["--source_fps", "-3"], "argument --source_fps: must be positive, got -3"),
+        (["--max_frames", "-1"], "argument --max_frames: must be a positive integer, got -1"),
+        (["--max_frames", "0"], "argument --max_frames: must be a positive integer, got 0"),
+        (["--timeout_s", "-1"], "argument --timeout_s: must be positive, got -1"),
+        (["--threads", "0"], "argument --threads: must be a positive integer, got 0"),
+        (["--store_size", "-1"], "argument --store_size: must be a positive integer, got -1"),
+        (["--device", "bogus"], "error: --device bogus: not a torch device (devices here: cpu"),
+        (["--device", _no_gpu()], f"error: --device {_no_gpu()}: no such device here"),
+        (["--plot", "/proc/x.png"], "error: --plot /proc/x.png: cannot write in /proc"),
+        (["--csv", "afile/x.csv"], "error: --csv afile/x.csv: afile is a file, not a folder"),
+        (["--out", "afile/o.mp4"], "error: --out afile/o.mp4: afile is a file, not a folder"),
+        (["--out", "overlay.gif"], "error: --out overlay.gif: cannot write a .gif video"),
+        (["--model", ZOO, "--onnx_dir", "seq"], f"error: --model {ZOO} --onnx_dir seq: give one"),
+    ],
+)
+def test_a_bad_argument_is_one_line_exit_2_before_anything_is_written(
+    tmp_path, monkeypatch, capsys, args, says
+):
+    monkeypatch.chdir(tmp_path)
+    write_images(tmp_path / "seq", 3)
+    (tmp_path / "afile").write_text("a file, not a folder")
+    with pytest.raises(SystemExit) as info:
+        main(["stream", "seq", *args, "--quiet"])
+    err = capsys.readouterr().err
+    assert info.value.code == 2, err
+    assert err.splitlines()[0].startswith("error: ") and says in err.splitlines()[0], err
+    assert "usage:" not in err and "Traceback" not in err and len(err.splitlines()) <= 2, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "seq"], "nothing written"
 
 
 def _interrupted_source(frames: int, then: type[BaseException] | None) -> FrameSource:
@@ -241,8 +283,6 @@ def test_the_onnx_runtime_streams_the_torch_forecasts(tmp_path):
         for a, b in zip(torch_rows, got):
             for key in ("ttc_s", "ttc_lo", "ttc_hi", "p_event"):
                 assert abs(float(a[key]) - float(b[key])) <= 1e-3, (other, key)  # CSV rounding
-    with pytest.raises(SystemExit, match="give --model or --onnx_dir"):
-        main(["stream", str(video), "--model", ZOO, "--onnx_dir", str(tmp_path / "export")])
 
 
 def test_a_live_overlay_is_written_at_the_rate_frames_arrived(tmp_path):

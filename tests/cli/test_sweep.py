@@ -93,6 +93,48 @@ def test_usage_errors_exit_2_naming_the_option(in_tmp, capsys, args, message):
     assert not (in_tmp / "runs").exists()  # nothing launched or written
 
 
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--config", "text.txt"], "error: --config text.txt: not a YAML mapping of options"),
+        (["--config", "empty.csv"], "error: --config empty.csv: empty (a YAML mapping"),
+        (["--config", "list.yaml"], "error: --config list.yaml: not a YAML mapping of options"),
+        (["--config", "bad.yaml"], "error: --config bad.yaml: not valid YAML: "),
+        (["--config", "."], "error: --config .: is a folder"),
+        (["--config", "zoo:nosuch"], "error: --config zoo:nosuch: unknown zoo entry 'nosuch'"),
+        (["--config", "base.yaml", "--out", "/proc/x"], "error: --out /proc/x: cannot write in"),
+        (["--config", "base.yaml", "--out", "text.txt"], "error: --out text.txt: is a file"),
+        (["--config", "base.yaml", "--out", "text.txt/sw"], "error: --out text.txt/sw: text.txt"),
+        (
+            ["--config", "base.yaml", "--grid", "model.num_frames=2", "--grid", "model.bogus=1,2"],
+            "error: --grid model.bogus: fit refuses the sweep's first run "
+            "(model.num_frames=2 model.bogus=1): Subcommand 'fit' does not accept option "
+            "'model.bogus'",
+        ),
+        (
+            ["--config", "base.yaml", "--seeds", "0", "--model.bogus", "1"],
+            "error: --model.bogus: fit refuses the sweep's first run (seed 0): unrecognized",
+        ),
+        (["--grid", "model.a=1"], "error: python -m ttczoo sweep: the following arguments are"),
+    ],
+)
+def test_configs_outs_and_keys_fit_refuses_exit_2_before_the_sweep_folder(
+    in_tmp, capsys, args, message
+):
+    Path("text.txt").write_text("hello\n")
+    Path("empty.csv").write_text("")
+    Path("list.yaml").write_text("- model.num_frames: 2\n")
+    Path("bad.yaml").write_text("model: [1\n")
+    given = "--grid" in args or "--seeds" in args
+    args = [*args, "--print_commands", *([] if given else ["--grid", "model.num_frames=1"])]
+    with pytest.raises(SystemExit) as exit_:
+        main(["sweep", *args])
+    assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(message) and "usage:" not in err
+    assert not (in_tmp / "runs").exists() and not list(in_tmp.glob("**/sweep.json"))
+
+
 def test_print_commands_prints_one_runnable_line_per_unfinished_run(in_tmp, capsys):
     args = ["sweep", "--config", "./base.yaml", "--grid", "data.num_frames=1,2", "--seeds", "0,1"]
     main([*args, "--print_commands", "--trainer.max_epochs", "2"])

@@ -65,8 +65,10 @@ def zoo(tmp_path, monkeypatch) -> Path:
 # --- the command itself ---------------------------------------------------------------------
 
 
-def test_no_command_prints_the_commands(capsys) -> None:
-    main([])
+def test_no_command_prints_the_commands_and_exits_2(capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main([])
+    assert exit_info.value.code == 2  # a usage error, as for the other tools; --help exits 0
     out = capsys.readouterr().out
     assert out.startswith("usage: python -m ttczoo zoo COMMAND")
     for command in ("list", "show", "config", "get", "verify", "add", "import", "table"):
@@ -76,6 +78,21 @@ def test_no_command_prints_the_commands(capsys) -> None:
 def test_an_unknown_command_is_an_error(capsys) -> None:
     err = cli_error(capsys, ["zoo", "lsit"], code=2)
     assert err.startswith("error: unknown zoo command 'lsit'; did you mean list?\n  hint: ")
+
+
+def test_help_prints_the_commands_and_exits_0(capsys) -> None:
+    main(["--help"])
+    assert capsys.readouterr().out.startswith("usage: python -m ttczoo zoo COMMAND")
+
+
+@pytest.mark.parametrize("command", ["calibrate", "add"])
+def test_an_unknown_benchmark_is_a_usage_error_before_anything_is_read(command, capsys) -> None:
+    target = "resnet8_concat6_gaussian.synth" if command == "calibrate" else "missing.ckpt"
+    argv = ["zoo", command, target, "--benchmark", "nosuch"]
+    if command == "add":
+        argv += ["--name", "a.b", "--description", "x"]
+    err = cli_error(capsys, argv, code=2, says=r"^error: --benchmark nosuch: unknown benchmark")
+    assert "(known: ttc-synth)" in err
 
 
 def test_import_dronet_is_gone(tmp_path, capsys) -> None:
@@ -349,7 +366,9 @@ def test_add_refuses_a_name_without_a_tag(run, tmp_path, capsys) -> None:
     argv = ["zoo", "add", str(run.ckpt), "--name", "noseparator", "--description", "x"]
     cli_error(capsys, argv, says=r"^error: zoo entry name 'noseparator' must look like")
     argv = ["zoo", "add", str(tmp_path / "nope.ckpt"), "--name", "a.b", "--description", "x"]
-    cli_error(capsys, argv, says=r"^error: checkpoint not found")
+    cli_error(capsys, argv, says=r"^error: checkpoint .*nope.ckpt: no such file")
+    argv = ["zoo", "add", str(tmp_path), "--name", "a.b", "--description", "x"]
+    cli_error(capsys, argv, says=r"^error: checkpoint .*: is a folder, not a checkpoint file")
 
 
 def _truncated_checkpoint(run, path: Path) -> Path:

@@ -17,7 +17,7 @@ from torch import Tensor, nn
 from tests.models.helpers import uint8_clip
 from tests.models.test_parts import SAME_CLASS_DEEPER, small_kwargs
 from ttczoo.export.common import ExportError, read_metadata
-from ttczoo.export.onnx import cached_export, export_onnx
+from ttczoo.export.onnx import MIN_OPSET, cached_export, export_onnx
 from ttczoo.export.runtime import OnnxRuntime
 from ttczoo.models import FrameBackbone, InputSpec, TTCNet, create_model
 from ttczoo.models.forecast import decode_forecast
@@ -324,6 +324,33 @@ def test_an_operator_without_an_onnx_form_names_the_part(tmp_path, capfd) -> Non
         r"\(not registered\) fails: .*'aten::cummax'",
     ):
         export_onnx(_net(fuser=_CummaxFuser), tmp_path)
+
+
+def test_a_failed_export_leaves_the_folder_as_it_was(tmp_path) -> None:
+    export_onnx(_net(), tmp_path / "done")
+    (tmp_path / "done" / "notes.txt").write_text("mine")
+    before = {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()}
+    # The head's weights are written before the fuser fails: neither replaces the earlier ones.
+    for target in (tmp_path / "done", tmp_path / "new" / "deeper"):
+        with pytest.raises(ExportError, match="aten::cummax"):
+            export_onnx(_net(fuser=_CummaxFuser), target)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "done").iterdir()} == before
+    assert OnnxRuntime.from_dir(tmp_path / "done").frame_wise, "the earlier export still runs"
+    assert not (tmp_path / "new").exists(), "the folders it made are removed"
+
+
+@pytest.mark.parametrize("opset", [-5, 1, 10, 99])
+def test_an_opset_the_parts_do_not_export_at_is_refused_before_anything_is_written(
+    opset: int, tmp_path
+) -> None:
+    with pytest.raises(ExportError, match=r"^opset must be (>= 11|<= \d+) "):
+        export_onnx(_net(), tmp_path / "out", opset=opset)
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_oldest_opset_allowed_exports(tmp_path) -> None:
+    export_onnx(build("resnet8", "concat", "gaussian"), tmp_path, opset=MIN_OPSET, reduced=True)
+    assert onnx.load(tmp_path / "net.onnx").opset_import[0].version == MIN_OPSET
 
 
 def test_a_trace_that_does_not_generalise_is_caught(tmp_path) -> None:

@@ -5,10 +5,13 @@
     python -m ttczoo baseline --data.source Benchmark --models benchmark   # + its zoo entries
 
 The data comes as for ``fit`` and ``data`` (configs, ``--data.*`` overrides, ``--model.num_frames``
-and ``--model.horizon_s``); each method forecasts every window with a target of the split and is
-scored by MAE and MAE per horizon bucket. Methods: ``constant`` (the training mean),
-``cv-oracle`` (the synthetic world's exact distances, people known), ``cv-lidar`` (boxes tracked
-by overlap, each box's LIDAR distance), ``cv-box`` (boxes tracked, distance from box height).
+and ``--model.horizon_s``), and must be named: a ``--config`` or a ``--data.source`` (the default
+world is ``--data.source SyntheticWorld``). Each method forecasts every window with a target of
+the split and is scored by MAE and MAE per horizon bucket. Methods: ``constant`` (the training
+mean), ``cv-oracle`` (the synthetic world's exact distances, people known), ``cv-lidar`` (boxes
+tracked by overlap, each box's LIDAR distance), ``cv-box`` (boxes tracked, distance from box
+height). Bad options, methods and zoo names, and an ``--out`` that cannot be written, are usage
+errors (exit 2) before any data is read.
 ``--models`` adds zoo entries as rows, scored on the same windows (``benchmark``: every entry
 whose manifest reports on the data's benchmark).
 
@@ -27,12 +30,24 @@ ranks by P(event) and alarms at its manifest's validation threshold.
 from __future__ import annotations
 
 import argparse
+import difflib
+from pathlib import Path
 
+from ttczoo.cli.arguments import (
+    CommandParser,
+    fraction,
+    non_negative_float,
+    output_folder,
+    positive_float,
+)
+from ttczoo.cli.errors import DATA, USAGE, UserError
 from ttczoo.metrics import bucket_label, whole_second_edges
 
 __all__ = ["entry_event_probability", "format_detection_table", "format_methods_table", "main"]
 
+PROG = "python -m ttczoo baseline"
 DEFAULT_METHODS = "constant,cv-box,cv-lidar,cv-oracle"
+_TRUE, _FALSE = ("true", "yes", "1"), ("false", "no", "0")
 
 
 def format_methods_table(results: dict[str, dict[str, float]], edges, constant: str = "constant"):
@@ -196,11 +211,19 @@ def write_method_runs(out, data, forecasts: dict, results: dict, split: str, edg
     return paths
 
 
-def main(argv: list[str] | None = None) -> None:
-    from ttczoo.baselines import METHODS, BaselineOptions, evaluate_detection, forecasts, score
-    from ttczoo.cli.data import datamodule_from_args
+def _boolean(text: str) -> bool:
+    """argparse type: true/false, yes/no or 1/0 (any case)."""
+    value = text.strip().lower()
+    if value not in _TRUE + _FALSE:
+        raise argparse.ArgumentTypeError(f"expected true or false (yes/no, 1/0), got {text!r}")
+    return value in _TRUE
 
-    own = argparse.ArgumentParser(prog="python -m ttczoo baseline", add_help=False)
+
+def _parser() -> CommandParser:
+    """The options of ``baseline`` itself; the data's options go on to jsonargparse."""
+    from ttczoo.baselines import BaselineOptions
+
+    own = CommandParser(prog=PROG, add_help=False)
     own.add_argument("--methods", default=DEFAULT_METHODS, help="comma-separated")
     own.add_argument("--split", default="test", choices=("train", "val", "test"))
     own.add_argument(
@@ -210,43 +233,135 @@ def main(argv: list[str] | None = None) -> None:
     )
     own.add_argument(
         "--detection",
-        type=lambda v: v.lower() in ("1", "true", "yes"),
+        type=_boolean,
         default=False,
         help="true: also score detection of a near collision within the horizon, every window",
     )
     own.add_argument(
         "--out", default=None, help="write DIR/<method>/test_metrics.json (+ predictions) per row"
     )
-    own.add_argument("--person_height_m", type=float, default=BaselineOptions.person_height_m)
-    own.add_argument("--distance_noise_m", type=float, default=BaselineOptions.distance_noise_m)
-    own.add_argument("--min_iou", type=float, default=BaselineOptions.min_iou)
-    args, rest = own.parse_known_args(list(argv or []))
+    own.add_argument(
+        "--person_height_m", type=positive_float, default=BaselineOptions.person_height_m
+    )
+    own.add_argument(
+        "--distance_noise_m", type=non_negative_float, default=BaselineOptions.distance_noise_m
+    )
+    own.add_argument("--min_iou", type=fraction, default=BaselineOptions.min_iou)
+    return own
+
+
+def _names(text: str) -> list[str]:
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
+def check_methods(methods: list[str]) -> None:
+    """Raise a usage error naming a method that is not a baseline, with the closest ones."""
+    from ttczoo.baselines import METHODS
+
+    known = ["constant", *METHODS]
+    for method in methods:
+        if method not in known:
+            close = difflib.get_close_matches(method, known, n=2, cutoff=0.6)
+            raise UserError(
+                f"--methods {method}: unknown method; choose from {', '.join(known)}",
+                hint=f"did you mean {' or '.join(close)}?" if close else None,
+                code=USAGE,
+            )
+
+
+def check_models(models: list[str]) -> None:
+    """Raise a usage error for a name that is no zoo entry (the zoo's own message, with its
+    close matches), before any data is read; ``benchmark`` is resolved with the data."""
+    import ttczoo.zoo
+
+    for name in models:
+        if name == "benchmark":
+            if len(models) > 1:
+                raise UserError(
+                    f"--models {','.join(models)}: benchmark stands for every benchmark entry; "
+                    "give it alone",
+                    code=USAGE,
+                )
+            continue
+        try:
+            ttczoo.zoo.info(name)
+        except ttczoo.zoo.ZooError as e:
+            unknown = str(e).startswith("unknown zoo entry")  # else: its manifest is broken
+            raise UserError(f"--models {name}: {e}", code=USAGE if unknown else DATA) from None
+
+
+def gives_data_source(args: list[str]) -> bool:
+    """Whether the data options name a source: a ``--config`` (or ``-c``) or ``--data.source``
+    (its class or any of its settings)."""
+    return any(
+        a in ("-c", "--config")
+        or a.startswith(("--config=", "--data.source"))
+        or (a.startswith("-c") and not a.startswith("--"))
+        for a in args
+    )
+
+
+def check_out(out: str, names: list[str]) -> None:
+    """Before any work: ``--out`` and each row's run folder ``out/<name>`` can be made and
+    written, so that no row's folder is written when a later one cannot be."""
+    output_folder("--out", out)
+    for name in names:
+        folder = Path(out) / name
+        if folder.exists() and not folder.is_dir():
+            raise UserError(
+                f"--out {out}: {folder} ({name}'s run folder) is a file, not a folder",
+                code=USAGE,
+            )
+        if folder.is_dir():
+            output_folder("--out", folder)
+
+
+def main(argv: list[str] | None = None) -> None:
+    from ttczoo.cli.data import datamodule_from_args
+
+    args, rest = _parser().parse_known_args(list(argv or []))
     if any(a in ("-h", "--help") for a in rest):
         print(__doc__)
-        own.print_help()
-    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    unknown = [m for m in methods if m != "constant" and m not in METHODS]
-    if unknown:
-        raise SystemExit(
-            f"error: unknown method(s) {', '.join(unknown)}; choose from constant, "
-            f"{', '.join(METHODS)}"
-        )
-    data = datamodule_from_args(rest, prog="python -m ttczoo baseline")
-    if data is None:
+        _parser().print_help()
+        datamodule_from_args(rest, prog=PROG)  # and the data's options
         return
+    methods, models = _names(args.methods), _names(args.models)
+    if not methods and not models:
+        raise UserError("--methods is empty and no --models: nothing to score", code=USAGE)
+    check_methods(methods)
+    check_models(models)
+    if not gives_data_source(rest):
+        raise UserError(
+            "no data given: baseline scores the methods on a config's data",
+            hint="give --config CONFIG.yaml (e.g. configs/quickstart.yaml) or --data.source "
+            "SOURCE (e.g. Benchmark, or SyntheticWorld for the default world)",
+            code=USAGE,
+        )
+    if args.out and "benchmark" not in models:  # benchmark's entries are known with the data
+        check_out(args.out, [*methods, *models])
+    data = datamodule_from_args(rest, prog=PROG)
+    run(args, methods, models, data)
+
+
+def run(args: argparse.Namespace, methods: list[str], models: list[str], data) -> None:
+    """Score ``methods`` and zoo entries ``models`` on ``data`` as ``args`` say; print the
+    tables and write the run folders."""
+    from ttczoo.baselines import BaselineOptions, evaluate_detection, forecasts, score
+
     options = BaselineOptions(
         person_height_m=args.person_height_m,
         distance_noise_m=args.distance_noise_m,
         min_iou=args.min_iou,
     )
     edges = whole_second_edges(data.horizon_s)
+    if models == ["benchmark"]:
+        models = benchmark_entries(data)
+        if args.out:
+            check_out(args.out, [*methods, *models])
     try:
         predicted = {m: forecasts(data, m, args.split, options)[0] for m in methods}
     except ValueError as e:  # a source without boxes, a method that needs the world
         raise SystemExit(f"error: {e}") from None
-    models = [m.strip() for m in args.models.split(",") if m.strip()]
-    if models == ["benchmark"]:
-        models = benchmark_entries(data)
     for name in models:
         predicted[name] = entry_forecasts(name, data, args.split).numpy()
     target = data.windows(args.split).ttc_s

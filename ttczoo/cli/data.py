@@ -20,6 +20,7 @@ from omegaconf import OmegaConf
 
 import ttczoo.world  # noqa: F401 - its sources (SyntheticWorld, Benchmark) by short class_path
 from ttczoo.cli import DEFAULT_SOURCE, MODEL_TO_DATA
+from ttczoo.cli.arguments import yaml_config
 from ttczoo.cli.data_errors import data_errors, one_line
 from ttczoo.cli.errors import USAGE, UserError
 from ttczoo.data.datamodule import ClipDataModule
@@ -82,12 +83,7 @@ def _load(config: str):
             return OmegaConf.create(ttczoo.zoo.entry_config_yaml(config.removeprefix("zoo:")))
         except ttczoo.zoo.ZooError as e:
             raise UserError(str(e), code=USAGE) from None
-    try:
-        return OmegaConf.load(config)
-    except FileNotFoundError:
-        raise UserError(f"config file {config} does not exist", code=USAGE) from None
-    except Exception as e:  # noqa: BLE001 - a YAML syntax error, named with its file
-        raise UserError(f"config file {config}: {one_line(e)}", code=USAGE) from None
+    return OmegaConf.create(yaml_config(config))
 
 
 def _parser(prog: str) -> ArgumentParser:

@@ -21,13 +21,16 @@ import re
 from pathlib import Path
 from typing import Any
 
+from ttczoo.cli.arguments import CommandParser, output_folder
+from ttczoo.cli.errors import USAGE, UserError
+
 __all__ = ["main"]
 
 FORMATS = ("onnx", "torchscript")
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = CommandParser(
         prog="python -m ttczoo export",
         description=__doc__.split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -37,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--out", type=Path, default=None, help="the folder to write (default runs/export/<model>)"
     )
-    p.add_argument("--opset", type=int, default=None, help="ONNX opset (default 17)")
+    p.add_argument("--opset", type=int, default=None, help="ONNX opset (default 17, from 11)")
     return p
 
 
@@ -63,25 +66,47 @@ def _shape(entry: dict[str, Any]) -> str:
     return f"{entry['name']} ({', '.join(str(s) for s in entry['shape'])})"
 
 
+def _check_opset(opset: int) -> None:
+    """Raise UserError unless the exporter writes every built-in part at ``opset``: torch's own
+    error comes after the head's weights are written, in a paragraph."""
+    from ttczoo.export.onnx import ExportError, check_opset
+
+    try:
+        check_opset(opset)
+    except ExportError as e:
+        raise UserError(f"--opset {opset}: {e}", code=USAGE) from None
+
+
+def _check(args) -> None:
+    """The checks of arguments before the model is loaded."""
+    if args.format == "torchscript" and args.opset is not None:
+        raise UserError("--opset is for --format onnx", code=USAGE)
+    if args.opset is not None:
+        _check_opset(args.opset)
+    if args.out is not None:
+        output_folder("--out", args.out)
+
+
 def main(argv: list[str]) -> None:
     args = _parser().parse_args(argv)
+    _check(args)
     from ttczoo.export.common import ExportError, read_metadata
     from ttczoo.stream.model import ModelLoadError, load_model
 
-    if args.format == "torchscript" and args.opset is not None:
-        raise SystemExit("error: --opset is for --format onnx")
     try:
         loaded = load_model(args.model)
     except ModelLoadError as e:
         raise SystemExit(f"error: {e}") from None
     path = Path(args.model)
     architecture = _checkpoint_architecture(path) if path.suffix == ".ckpt" else None
-    out = args.out or Path("runs") / "export" / re.sub(r"[^\w.-]+", "_", loaded.name)
+    out = args.out or output_folder(
+        "--out", Path("runs") / "export" / re.sub(r"[^\w.-]+", "_", loaded.name)
+    )
     try:
         if args.format == "onnx":
             from ttczoo.export.onnx import DEFAULT_OPSET, export_onnx
 
-            opset = args.opset or DEFAULT_OPSET
+            opset = DEFAULT_OPSET if args.opset is None else args.opset
             paths = export_onnx(loaded, out, architecture=architecture, opset=opset)
         else:
             from ttczoo.export.torchscript import export_torchscript

@@ -16,7 +16,9 @@ more frame counts is a Table I series. A label's runs must share the architectur
 frames), and a row's runs be seeds of one model (distinct seeds, not null, not one checkpoint):
 otherwise label them apart. Every run must share the data (its data_id where every run has one,
 else its description), split, horizon and bucket edges. --out may not be an input, nor lie in a
-run or sweep folder given as input.
+run or sweep folder read (given, or found below an input); each run is read once (an input given
+twice, or a run under two inputs, is an error). Every input file, a run's predictions too, is
+read and checked before anything is written.
 
 Written into --out: ``table_i`` (when there is a series), ``table_ii``, ``table_iii`` as ``.md``
 and ``.csv``, ``table_i.png``, ``table_iii.png``, ``bootstrap.md``/``.csv`` (the MAE difference
@@ -28,7 +30,12 @@ from __future__ import annotations
 
 import argparse
 
+from ttczoo.cli.arguments import CommandParser, output_folder
+from ttczoo.cli.errors import USAGE, UserError
+
 __all__ = ["main"]
+
+PROG = "python -m ttczoo report"
 
 
 def _draws(text: str) -> int:
@@ -41,9 +48,9 @@ def _draws(text: str) -> int:
     return draws
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m ttczoo report",
+def _parser() -> CommandParser:
+    p = CommandParser(
+        prog=PROG,
         description=__doc__.split("\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         usage="%(prog)s [LABEL=]RUN_OR_SWEEP [...] [--out DIR] [--bootstrap N]",
@@ -80,15 +87,12 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> None:
     from ttczoo.report import write_report
-    from ttczoo.report.runs import check_out_dir
+    from ttczoo.report.runs import InputError, check_out_dir
 
-    parser = _parser()
-    args = parser.parse_args(argv)
+    args = _parser().parse_args(argv)
+    output_folder("--out", args.out)
     try:
         check_out_dir(args.inputs, args.out)
-    except ValueError as e:
-        parser.error(str(e))
-    try:
         report = write_report(
             args.inputs,
             args.out,
@@ -96,9 +100,9 @@ def main(argv: list[str] | None = None) -> None:
             seed=args.seed,
             allow_mixed_data=args.allow_mixed_data == "true",
         )
-    except FileNotFoundError as e:
-        parser.error(str(e))
-    except ValueError as e:
+    except (InputError, FileNotFoundError) as e:  # the arguments, not the files read
+        raise UserError(str(e), hint=f"{PROG} --help lists the inputs", code=USAGE) from None
+    except ValueError as e:  # a file that cannot be read or used: exit 1
         raise SystemExit(f"error: {e}") from None
     print("\n".join(report.tables.values()))
     for note in report.notes:

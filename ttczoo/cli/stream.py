@@ -20,13 +20,21 @@ import re
 import sys
 from pathlib import Path
 
+from ttczoo.cli.arguments import (
+    CommandParser,
+    output_file,
+    positive_float,
+    positive_int,
+)
+from ttczoo.cli.errors import USAGE, UserError
+
 __all__ = ["main"]
 
 DEFAULT_MODEL = "zoo:resnet8_concat6_hazard.synth2"
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = CommandParser(
         prog="python -m ttczoo stream",
         description="Forecast time to near-collision on a video, image folder, camera or stream.",
     )
@@ -74,26 +82,30 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--source_fps",
-        type=float,
+        type=positive_float,
         default=None,
         help="the source's frame rate, over its timestamps (image folders: default 10)",
     )
     p.add_argument(
         "--store_size",
-        type=int,
+        type=positive_int,
         default=None,
         help="area-resize frames to this square side first, as training did (default: "
         "a checkpoint's data.image_size, else straight to the model's input size)",
     )
     p.add_argument(
         "--timeout_s",
-        type=float,
+        type=positive_float,
         default=10.0,
         help="how long a camera or stream may take to open or to give a frame",
     )
-    p.add_argument("--threads", type=int, default=None, help="CPU threads for the model")
-    p.add_argument("--device", default="cpu", help="torch device for --runtime torch")
-    p.add_argument("--max_frames", type=int, default=None, help="stop after this many frames")
+    p.add_argument("--threads", type=positive_int, default=None, help="CPU threads for the model")
+    p.add_argument(
+        "--device", default="cpu", help="torch device for --runtime torch (cpu, cuda:0, ...)"
+    )
+    p.add_argument(
+        "--max_frames", type=positive_int, default=None, help="stop after this many frames"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return p
 
@@ -129,8 +141,6 @@ def _forecaster(args):
         # The export describes its model (head, mean, level, frames): --model is not needed.
         from ttczoo.export.runtime import OnnxRuntime
 
-        if args.model is not None:
-            raise ValueError("give --model or --onnx_dir (an export carries its model), not both")
         runtime = OnnxRuntime.from_dir(args.onnx_dir, threads=args.threads)
         forecaster = StreamingForecaster.from_runtime(
             runtime, cache=args.cache, store_size=args.store_size
@@ -166,10 +176,79 @@ def _forecaster(args):
     )
 
 
+def _devices_here() -> str:
+    """The torch devices this machine has, e.g. ``cpu, cuda:0..1``."""
+    import torch
+
+    found = ["cpu"]
+    for kind in ("cuda", "mps", "xpu"):
+        count = _device_count(torch, kind)
+        if count:
+            found.append(f"{kind}:0" if count == 1 else f"{kind}:0..{count - 1}")
+    return ", ".join(found)
+
+
+def _device_count(torch, kind: str) -> int:
+    """How many ``kind`` devices torch sees here (0 without the backend or its driver)."""
+    backend = getattr(torch, kind, None)
+    try:
+        return int(backend.device_count()) if hasattr(backend, "device_count") else 0
+    except (RuntimeError, AssertionError):  # a build without that backend
+        return 0
+
+
+def _check_device(text: str) -> None:
+    """Raise UserError unless ``--device`` names a torch device that exists here: torch says
+    so only when the model moves there, in a long message or one about drivers."""
+    import torch
+
+    try:
+        device = torch.device(text)
+    except (RuntimeError, ValueError, TypeError):
+        raise UserError(
+            f"--device {text}: not a torch device (devices here: {_devices_here()})", code=USAGE
+        ) from None
+    if device.type == "cpu" or (device.index or 0) < _device_count(torch, device.type):
+        return
+    raise UserError(
+        f"--device {text}: no such device here (devices here: {_devices_here()})", code=USAGE
+    )
+
+
+def _check_outputs(args, csv_path: Path) -> None:
+    """Raise UserError naming the option unless every file the stream writes can be written:
+    found now, not after the stream (the plot) or half-way through opening them."""
+    from ttczoo.stream.writers import video_codec
+
+    output_file("--csv", csv_path)
+    if args.out is not None:
+        output_file("--out", args.out)
+        try:
+            video_codec(args.out)
+        except ValueError as e:
+            raise UserError(f"--out {e}", code=USAGE) from None
+    if args.plot is not None:
+        output_file("--plot", args.plot)
+
+
+def _check(args) -> None:
+    """The checks of arguments that argparse's types cannot make alone, before any work."""
+    if args.onnx_dir is not None and args.model is not None:
+        raise UserError(
+            f"--model {args.model} --onnx_dir {args.onnx_dir}: give one (an export carries "
+            "its model), not both",
+            code=USAGE,
+        )
+    if args.runtime == "torch":
+        _check_device(args.device)
+    _check_outputs(args, args.csv or _default_csv(args.source))
+
+
 def main(argv: list[str]) -> None:
     args = _parser().parse_args(argv)
     if args.onnx_dir is not None:
         args.runtime = "onnx"
+    _check(args)
     try:
         _stream(args)
     except KeyboardInterrupt:

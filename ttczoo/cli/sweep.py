@@ -24,6 +24,11 @@ A sweep folder that holds another sweep (other configs or config contents (sha25
 not), grid or its key order, seeds or overrides) is refused. The exit status is 1 when a run
 failed, 130 when interrupted.
 
+Before anything is written, each ``--config`` must be a YAML mapping of options (or a zoo
+entry), ``--out`` a folder that can be written, and the first run's whole config (the configs,
+its sweep_run.yaml, the overrides) must parse with fit's own parser (parsing only: nothing is
+built, no data read); otherwise one ``error:`` line names the file, option or key (exit 2).
+
 ``--print_commands`` removes nothing: it writes sweep.json and each unfinished run's
 sweep_run.yaml and prints its command (a fit overwrites what the folder holds), leaving out runs
 a sweep runs now. Run the lines from this directory, e.g. as a SLURM array; a later plain sweep
@@ -35,10 +40,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
+import warnings
 from pathlib import Path
 
+import yaml
+
+from ttczoo.cli.arguments import CommandParser, output_folder, yaml_config
+from ttczoo.cli.errors import USAGE, UserError
 from ttczoo.sweep import (
     Sweep,
     SweepError,
@@ -49,12 +60,15 @@ from ttczoo.sweep import (
     run_sweep,
 )
 
-__all__ = ["main"]
+__all__ = ["check_config", "check_first_run_parses", "main"]
+
+PROG = "python -m ttczoo sweep"
+HINT = f"{PROG} --help lists the options"
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m ttczoo sweep",
+def _parser() -> CommandParser:
+    p = CommandParser(
+        prog=PROG,
         description=__doc__.split("\n\n", 1)[1],
         formatter_class=argparse.RawDescriptionHelpFormatter,
         usage="%(prog)s --config C [--config C2] --grid KEY=V1,V2,... [--seeds 0,1,2] "
@@ -108,16 +122,99 @@ def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
 
+def _usage(message: str) -> UserError:
+    return UserError(message, hint=HINT, code=USAGE)
+
+
+def check_config(config: str) -> None:
+    """Raise a usage error unless ``config`` is a zoo entry or a file holding a YAML mapping of
+    options (not a folder, text that is no YAML, a lone word, a list, an empty file)."""
+    if config.startswith("zoo:"):
+        import ttczoo.zoo
+
+        try:
+            ttczoo.zoo.info(config.removeprefix("zoo:"))
+        except ttczoo.zoo.ZooError as e:
+            raise UserError(f"--config {config}: {e}", code=USAGE) from None
+        return
+    yaml_config(config)
+
+
+class _Parsed(Exception):
+    """Raised once fit's parser has read a config: nothing after it (no checkpoint, no class)."""
+
+
+def _fit_parse(args: list[str]) -> None:
+    """Parse ``fit`` with ``args`` as fit does (its LightningCLI and parser), and stop there."""
+    from ttczoo.cli.train import TRAINER_DEFAULTS, TTCCLI, TTCArgumentParser, expand_zoo_configs
+    from ttczoo.data.datamodule import ClipDataModule
+    from ttczoo.module import TTCModule
+
+    class ParseOnly(TTCCLI):
+        def _parse_ckpt_path(self) -> None:  # the first step after the parse
+            raise _Parsed
+
+    # The sweep's own command line is in sys.argv; fit's arguments are given here.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
+        try:
+            ParseOnly(
+                TTCModule,
+                ClipDataModule,
+                parser_class=TTCArgumentParser,
+                parser_kwargs={"parser_mode": "omegaconf"},
+                trainer_defaults=TRAINER_DEFAULTS,
+                auto_configure_optimizers=False,
+                args=["fit", *expand_zoo_configs(args)],
+            )
+        except _Parsed:
+            return
+
+
+def _culprit(message: str, sweep: Sweep) -> str:
+    """The option that a parse error's message quotes: a grid key, an override or else the
+    configs."""
+    quoted = set(re.findall(r"['\"]([\w.]+)['\"]", message) + re.findall(r"--([\w.]+)", message))
+    for key in sweep.grid:
+        if any(q == key or q.startswith(key + ".") for q in quoted):
+            return f"--grid {key}"
+    for arg in sweep.overrides:
+        key = arg[2:].partition("=")[0] if arg.startswith("--") else None
+        if key and any(q == key or q.startswith(key + ".") for q in quoted):
+            return f"--{key}"
+    return "--config " + " --config ".join(sweep.configs)
+
+
+def check_first_run_parses(sweep: Sweep) -> None:
+    """Raise a usage error naming the key when fit's parser refuses the first run's config
+    (the configs, its sweep_run.yaml and the overrides): before a sweep folder is written for
+    a grid no run of which can start. Parsing only: no class is built, no data read."""
+    import ttczoo.zoo
+
+    run = sweep.runs[0]
+    configs = [a for c in sweep.configs for a in ("--config", c)]
+    own = yaml.safe_dump(sweep.run_config(run), sort_keys=False)
+    try:
+        _fit_parse([*configs, "--config", own, *sweep.overrides])
+    except UserError as e:
+        raise UserError(
+            f"{_culprit(e.message, sweep)}: fit refuses the sweep's first run "
+            f"({run.label}): {e.message}",
+            hint=f"python -m ttczoo fit --help lists the keys; {HINT}",
+            code=USAGE,
+        ) from None
+    except ttczoo.zoo.ZooError as e:  # a zoo: config whose entry cannot be read
+        raise UserError(str(e)) from None
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run ``python -m ttczoo sweep`` with ``argv`` (the arguments after ``sweep``)."""
-    parser = _parser()
-    args, overrides = parser.parse_known_args(argv)
+    args, overrides = _parser().parse_known_args(argv)
     if overrides and not overrides[0].startswith("--"):
-        parser.error(f"unexpected argument {overrides[0]!r} (overrides are --key value)")
+        raise _usage(f"unexpected argument {overrides[0]!r} (overrides are --key value)")
     configs = [c if c.startswith("zoo:") else os.path.normpath(c) for c in args.config]
     for config in configs:
-        if not config.startswith("zoo:") and not Path(config).is_file():
-            parser.error(f"--config {config}: no such file")
+        check_config(config)
     try:
         grid = parse_grid(args.grid)
         sweep = Sweep(
@@ -129,7 +226,9 @@ def main(argv: list[str] | None = None) -> None:
             wandb=args.wandb == "true",
         )
     except SweepError as e:
-        parser.error(str(e))
+        raise _usage(str(e)) from None
+    output_folder("--out", sweep.out)
+    check_first_run_parses(sweep)  # before sweep.json ties the folder to this grid
     for spec in args.grid:
         key = spec.partition("=")[0].strip()
         if linked_key(key) != key:
@@ -138,17 +237,7 @@ def main(argv: list[str] | None = None) -> None:
                 file=sys.stderr,
             )
     if args.print_commands:
-        try:
-            commands, notes = pending_commands(sweep)
-        except SweepError as e:
-            raise SystemExit(f"error: {e}") from None
-        for command in commands:
-            print(command)
-        for note in notes:
-            print(f"note: {note}", file=sys.stderr)
-        print(
-            f"{len(commands)} of {len(sweep.runs)} runs unfinished in {sweep.out}", file=sys.stderr
-        )
+        print_commands(sweep)
         return
     # A closed terminal or a scheduler's SIGTERM stops the running fit too, as Ctrl-C does.
     previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
@@ -163,3 +252,16 @@ def main(argv: list[str] | None = None) -> None:
             signal.signal(signum, handler)
     if failed:
         raise SystemExit(1)
+
+
+def print_commands(sweep: Sweep) -> None:
+    """``--print_commands``: each unfinished run's command on stdout, notes on stderr."""
+    try:
+        commands, notes = pending_commands(sweep)
+    except SweepError as e:
+        raise SystemExit(f"error: {e}") from None
+    for command in commands:
+        print(command)
+    for note in notes:
+        print(f"note: {note}", file=sys.stderr)
+    print(f"{len(commands)} of {len(sweep.runs)} runs unfinished in {sweep.out}", file=sys.stderr)

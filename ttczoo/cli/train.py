@@ -54,6 +54,7 @@ from ttczoo.callbacks import (
     TTCCheckpoint,
 )
 from ttczoo.cli import DEFAULT_SOURCE, MODEL_TO_DATA
+from ttczoo.cli.arguments import output_file, output_folder, yaml_config
 from ttczoo.cli.errors import DATA, USAGE, UserError
 from ttczoo.data.datamodule import ClipDataModule
 from ttczoo.data.errors import DataError
@@ -231,6 +232,7 @@ class TTCCLI(LightningCLI):
 
     def before_instantiate_classes(self) -> None:
         config = self.config[self.subcommand] if self.subcommand else self.config
+        check_outputs(self.subcommand, config)
         try:
             check_model(config.model)
             check_source(config.data.source)
@@ -278,6 +280,17 @@ class TTCCLI(LightningCLI):
                 else None
             )
             self.trainer.test(self.model, datamodule=self.datamodule, ckpt_path=ckpt, verbose=False)
+
+
+def check_outputs(command: str | None, config) -> None:
+    """The output paths a command was given can be written, checked before the data and the
+    model start (else predict would fail only after predicting every window)."""
+    writer = config.get("prediction_writer") or {}
+    if command == "predict" and writer.get("output"):
+        output_file("--prediction_writer.output", writer["output"])
+    results = config.get("test_results") or {}
+    if command in ("test", "fit") and results.get("enabled", True) and results.get("output"):
+        output_folder("--test_results.output", results["output"])
 
 
 def check_model(model_config) -> None:
@@ -473,7 +486,8 @@ def expand_zoo_configs(args: list[str]) -> list[str]:
 
 def config_files(args: list[str]) -> list[Path]:
     """The files given to ``--config`` (not inline YAML such as an expanded zoo entry), each
-    checked to be a readable YAML file: a missing file or a syntax error names the file."""
+    checked to be a YAML mapping of options (:func:`yaml_config`: a missing, binary or empty
+    file, a syntax error or YAML that is no mapping names the file)."""
     values = []
     for i, arg in enumerate(args):
         if arg in ("--config", "-c") and i + 1 < len(args):
@@ -484,24 +498,8 @@ def config_files(args: list[str]) -> list[Path]:
     for value in values:
         if "\n" in value or value.lstrip().startswith("{"):
             continue  # YAML text, not a file
-        path = Path(value)
-        if not path.is_file():
-            what = "is a folder" if path.is_dir() else "no such file"
-            raise UserError(f"--config {value}: {what}", code=USAGE)
-        try:
-            yaml.safe_load(path.read_text())
-        except UnicodeDecodeError:
-            raise UserError(
-                f"--config {value}: not a text file (YAML expected)", code=USAGE
-            ) from None
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-            raise UserError(
-                f"--config {value}: not valid YAML: {problem}{where}", code=USAGE
-            ) from None
-        files.append(path)
+        yaml_config(value)
+        files.append(Path(value))
     return files
 
 

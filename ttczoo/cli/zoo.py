@@ -129,6 +129,18 @@ def verify() -> None:
         )
 
 
+def _check_benchmark(benchmark: str | None) -> None:
+    """A ``--benchmark`` that names none is a usage error, before any checkpoint is read."""
+    if benchmark is None:
+        return
+    from ttczoo.world.benchmark import get_benchmark
+
+    try:
+        get_benchmark(benchmark)
+    except KeyError as e:
+        raise UserError(f"--benchmark {benchmark}: {e.args[0]}", code=USAGE) from None
+
+
 def add(
     checkpoint: Path,
     *,
@@ -162,6 +174,7 @@ def add(
     """
     from ttczoo.publish import add_checkpoint
 
+    _check_benchmark(benchmark)
     manifest = add_checkpoint(
         checkpoint,
         name=name,
@@ -224,6 +237,7 @@ def calibrate(
     """
     from ttczoo.publish import calibrate_entry
 
+    _check_benchmark(benchmark)
     manifest = calibrate_entry(
         name,
         benchmark=benchmark,
@@ -308,6 +322,8 @@ def main(argv: list[str] | None = None) -> None:
     if not argv or argv[0] in ("-h", "--help"):
         print("usage: python -m ttczoo zoo COMMAND ...   (COMMAND --help for its options)")
         print("\n".join(__doc__.split("\n\n", 1)[1].strip().splitlines()))
+        if not argv:  # no command is a usage error, as for the other tools; --help is not
+            raise SystemExit(USAGE)
         return
     command = argv[0]
     if command not in COMMANDS:

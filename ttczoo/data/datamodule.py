@@ -107,6 +107,15 @@ class ClipDataModule(L.LightningDataModule):
                 raise ValueError(f"data.{name} must be >= 1, got {value}")
         if image_size is not None and image_size < 1:
             raise ValueError(f"data.image_size must be a positive side or null, got {image_size}")
+        if not fps > 0:
+            raise ValueError(f"data.fps must be positive, got {fps}")
+        if not horizon_s * fps >= 1:
+            raise ValueError(
+                f"data.horizon_s must span at least one frame (1/fps = {1 / fps:g} s), got "
+                f"{horizon_s}"
+            )
+        if num_workers < 0:
+            raise ValueError(f"data.num_workers must be >= 0, got {num_workers}")
         self.save_hyperparameters(ignore=["source"])
         self.hparams["source"] = source.config()  # a config, not a pickled object
         self.source = source

@@ -176,7 +176,8 @@ def find_recordings(root: Path | str) -> list[Path]:
     root = Path(root)
     if not root.is_dir():
         raise RecordingError(
-            f"recordings folder {root} does not exist",
+            f"recordings folder {root} "
+            + ("is a file, not a folder" if root.exists() else "does not exist"),
             hint="give the folder that holds the recording folders (or one recording folder)",
         )
     if _looks_like_recording(root):

@@ -18,8 +18,12 @@ an export folder holds the head's weights (``head.safetensors``) and enough of i
 
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Callable, Mapping
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,6 +41,7 @@ from ttczoo.stream.model import LoadedModel
 __all__ = [
     "EXPORT_FORMAT",
     "FORMAT_VERSION",
+    "GRAPH_NAMES",
     "HEAD_WEIGHTS",
     "METADATA_FILE",
     "ExportError",
@@ -56,7 +61,7 @@ __all__ = [
     "part_label",
     "read_metadata",
     "registered_name",
-    "start_folder",
+    "staged_folder",
     "write_head",
     "write_metadata",
 ]
@@ -491,13 +496,61 @@ def input_spec_of(metadata: Mapping[str, Any]) -> InputSpec:
     return InputSpec(tuple(spec["image_size"]), spec["channels"], spec["mean"], spec["std"])
 
 
-def start_folder(out_dir: str | Path) -> Path:
-    """Create the export folder; drop an earlier ``export.json``, so that an export that fails
-    half-way leaves no folder that reads as complete."""
+#: Every graph an export may hold (the stream cache's reduced pair too).
+GRAPH_NAMES = ("encoder", "fuser_head", "net", "encoder_reduced", "fuser_head_reduced")
+
+
+def _missing_folders(folder: Path) -> list[Path]:
+    """``folder`` and those of its parents that do not exist yet, deepest first."""
+    missing = []
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return missing
+
+
+@contextlib.contextmanager
+def staged_folder(out_dir: str | Path, suffix: str) -> Iterator[Path]:
+    """A hidden folder inside ``out_dir`` to write an export into: its files replace the
+    earlier export's there when the block ends well; otherwise it is removed, with ``out_dir``
+    if this call made it, so a failed export leaves ``out_dir`` as it was (its other files
+    kept).
+
+    Args:
+        out_dir: The export folder (made when missing).
+        suffix: The graphs' suffix (``.onnx``, ``.pt``): an earlier export's graphs of that
+            suffix that this one does not write are removed (another model's encoder).
+    """
     folder = Path(out_dir)
+    made = _missing_folders(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    # Inside the folder, not beside it: the same file system (renames are atomic) and no need
+    # to write in its parent.
+    staging = Path(tempfile.mkdtemp(prefix=".export-", dir=folder))
+    try:
+        yield staging
+        _move_in(staging, folder, suffix)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        for parent in made:  # deepest first; a folder someone else wrote in meanwhile stays
+            with contextlib.suppress(OSError):
+                parent.rmdir()
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
+
+
+def _move_in(staging: Path, folder: Path, suffix: str) -> None:
+    """Rename a complete export's files from ``staging`` into ``folder``, ``export.json`` last:
+    until it is there the folder does not read as an export (never as a mix of two)."""
     (folder / METADATA_FILE).unlink(missing_ok=True)
-    return folder
+    written = {file.name for file in staging.iterdir()}
+    for name in sorted(written - {METADATA_FILE}):
+        os.replace(staging / name, folder / name)
+    for name in GRAPH_NAMES:
+        stale = folder / f"{name}{suffix}"
+        if stale.name not in written and stale.is_file():
+            stale.unlink()
+    os.replace(staging / METADATA_FILE, folder / METADATA_FILE)
 
 
 def write_metadata(folder: Path, metadata: Mapping[str, Any]) -> Path:

@@ -41,6 +41,7 @@ from torch import Tensor, nn
 
 from ttczoo.cache import ttczoo_home
 from ttczoo.export.common import (
+    METADATA_FILE,
     ExportError,
     Graph,
     as_loaded,
@@ -49,17 +50,46 @@ from ttczoo.export.common import (
     graph_entry,
     graphs_of,
     part_label,
-    start_folder,
+    staged_folder,
     write_head,
     write_metadata,
 )
 from ttczoo.models import TTCNet
 from ttczoo.stream.model import LoadedModel
 
-__all__ = ["DEFAULT_OPSET", "ExportError", "cached_export", "export_onnx"]
+__all__ = [
+    "DEFAULT_OPSET",
+    "MAX_OPSET",
+    "MIN_OPSET",
+    "ExportError",
+    "cached_export",
+    "check_opset",
+    "export_onnx",
+]
 
 #: The opset written: every built-in part has an ONNX form there.
 DEFAULT_OPSET = 17
+#: The oldest opset the built-in parts export at: torch's exporter writes from opset 7, but the
+#: backbones' padding (Pad with computed sizes) has an ONNX form from opset 11 only.
+MIN_OPSET = 11
+try:  # private, but the one place torch says which opsets it writes (7 to 23 in torch 2.9)
+    from torch.onnx._constants import ONNX_MAX_OPSET as MAX_OPSET
+except ImportError:
+    MAX_OPSET = 20  # what every torch >= 2.4 writes
+
+
+def check_opset(opset: int) -> None:
+    """Raise ExportError unless the exporter writes every built-in part at ``opset``."""
+    if opset < MIN_OPSET:
+        raise ExportError(
+            f"opset must be >= {MIN_OPSET} (the backbones' padding has no ONNX form before it; "
+            f"default {DEFAULT_OPSET})"
+        )
+    if opset > MAX_OPSET:
+        raise ExportError(
+            f"opset must be <= {MAX_OPSET} (the newest torch {torch.__version__} writes; "
+            f"default {DEFAULT_OPSET})"
+        )
 
 
 @contextlib.contextmanager
@@ -163,10 +193,12 @@ def export_onnx(
     Args:
         model: A loaded zoo entry or checkpoint (:func:`ttczoo.stream.load_model`), or a bare
             net (level 0.9, 10 fps, stride 1).
-        out_dir: The folder (created; files of an earlier export are replaced).
+        out_dir: The folder (created; files of an earlier export are replaced, its other files
+            kept). Written into a hidden folder inside it first: a failed export leaves it as
+            it was.
         architecture: ``create_model``'s arguments, recorded in the metadata (default: the zoo
             manifest's, else the part names).
-        opset: ONNX opset.
+        opset: ONNX opset, :data:`MIN_OPSET` to :data:`MAX_OPSET`.
         reduced: Also write ``encoder_reduced.onnx`` and ``fuser_head_reduced.onnx`` where the
             fuser has a per-frame step (the concat fuser's conv), so that a stream runs it once
             per frame (:func:`cached_export` does, for ``stream --runtime onnx``).
@@ -176,27 +208,25 @@ def export_onnx(
         "metadata": path}`` (no ``encoder`` for a non-frame-wise backbone).
 
     Raises:
-        ExportError: A part that does not export (named, with why) or whose graph differs from
-            PyTorch.
+        ExportError: An opset out of range, a part that does not export (named, with why) or
+            whose graph differs from PyTorch.
     """
+    check_opset(opset)
     loaded = as_loaded(model)
     net = loaded.net.eval()
-    folder = start_folder(out_dir)
     metadata = export_metadata(loaded, fmt="onnx", opset=opset, architecture=architecture)
     graphs = graphs_of(net, reduced=reduced)
-    metadata["head"] = write_head(net.head, folder, loaded.horizon_s, float(net.target_mean))
-    metadata["graphs"] = {g.name: graph_entry(g, ".onnx") for g in graphs}
-    props = {k: json.dumps(v) for k, v in metadata.items()}
-    paths: dict[str, Path] = {}
-    for graph in graphs:
-        _export_graph(graph, folder, opset, {**props, "graph": json.dumps(graph.name)})
-        paths[graph.name] = folder / f"{graph.name}.onnx"
-    for name in ("encoder", "encoder_reduced", "fuser_head_reduced"):
-        stale = folder / f"{name}.onnx"
-        if name not in paths and stale.exists():  # an earlier export's, of another model
-            stale.unlink()
+    folder = Path(out_dir)
+    with staged_folder(folder, ".onnx") as staging:
+        metadata["head"] = write_head(net.head, staging, loaded.horizon_s, float(net.target_mean))
+        metadata["graphs"] = {g.name: graph_entry(g, ".onnx") for g in graphs}
+        props = {k: json.dumps(v) for k, v in metadata.items()}
+        for graph in graphs:
+            _export_graph(graph, staging, opset, {**props, "graph": json.dumps(graph.name)})
+        write_metadata(staging, metadata)
+    paths = {graph.name: folder / f"{graph.name}.onnx" for graph in graphs}
     paths["head"] = folder / metadata["head"]["weights"]
-    paths["metadata"] = write_metadata(folder, metadata)
+    paths["metadata"] = folder / METADATA_FILE
     return paths
 
 

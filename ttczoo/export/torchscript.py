@@ -29,7 +29,7 @@ from ttczoo.export.common import (
     graph_entry,
     graphs_of,
     part_label,
-    start_folder,
+    staged_folder,
     write_head,
     write_metadata,
 )
@@ -67,15 +67,16 @@ def export_torchscript(
     """
     loaded = as_loaded(model)
     net = loaded.net.eval()
-    folder = start_folder(out_dir)
     metadata = export_metadata(loaded, fmt="torchscript", opset=None, architecture=architecture)
     graphs = graphs_of(net)
-    metadata["head"] = write_head(net.head, folder, loaded.horizon_s, float(net.target_mean))
-    metadata["graphs"] = {g.name: graph_entry(g, ".pt") for g in graphs}
-    paths: dict[str, Path] = {}
-    for graph in graphs:
-        _export_graph(graph, folder, metadata)
-        paths[graph.name] = folder / f"{graph.name}.pt"
+    folder = Path(out_dir)
+    with staged_folder(folder, ".pt") as staging:
+        metadata["head"] = write_head(net.head, staging, loaded.horizon_s, float(net.target_mean))
+        metadata["graphs"] = {g.name: graph_entry(g, ".pt") for g in graphs}
+        for graph in graphs:
+            _export_graph(graph, staging, metadata)
+        write_metadata(staging, metadata)
+    paths = {graph.name: folder / f"{graph.name}.pt" for graph in graphs}
     paths["head"] = folder / metadata["head"]["weights"]
-    paths["metadata"] = write_metadata(folder, metadata)
+    paths["metadata"] = folder / METADATA_FILE
     return paths

@@ -7,7 +7,10 @@ Table I and III as ``.png``), ``bootstrap.md``/``.csv`` (when the runs have pred
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +21,7 @@ from ttczoo.report.runs import (
     Run,
     check_comparable,
     check_out_dir,
+    check_out_of_runs,
     data_field,
     load_runs,
     read_errors,
@@ -71,25 +75,33 @@ def render(
     return {t.name: t.markdown() for t in build_tables(runs)}
 
 
-def _window_errors(row: Row) -> dict[tuple[str, int], float]:
+#: A run's absolute error per window, by (recording, end frame).
+Errors = dict[tuple[str, int], float]
+
+
+def _window_errors(row: Row, read: Callable[[Run], Errors] = read_errors) -> Errors:
     """A row's absolute error per window: over several seeds, their mean on the shared windows."""
-    per_run = [read_errors(run) for run in row.runs]
+    per_run = [read(run) for run in row.runs]
     keys = set.intersection(*(set(e) for e in per_run))
     return {k: sum(e[k] for e in per_run) / len(per_run) for k in keys}
 
 
 def bootstrap_rows(
-    rows: Sequence[Row], *, draws: int = 2000, seed: int = 0
+    rows: Sequence[Row],
+    *,
+    draws: int = 2000,
+    seed: int = 0,
+    read: Callable[[Run], Errors] = read_errors,
 ) -> tuple[list[Bootstrap], list[str]]:
     """A paired bootstrap for every pair of rows on the same data with predictions, and notes
-    on the rows and pairs left out."""
+    on the rows and pairs left out (``read``: a run's errors per window, e.g. read before)."""
     named = list(zip(display_names(rows), rows))
     usable = [(n, r) for n, r in named if all(run.predictions is not None for run in r.runs)]
     if not usable:
         return [], ["no predictions (a runs.json holds none): no bootstrap"]
     used = {n for n, _ in usable}
     notes = [f"{n}: no predictions, no bootstrap" for n, _ in named if n not in used]
-    errors = {name: _window_errors(row) for name, row in usable}
+    errors = {name: _window_errors(row, read) for name, row in usable}
     field = data_field([run for r in rows for run in r.runs])
     results = []
     for i, (a, row_a) in enumerate(usable):
@@ -107,9 +119,84 @@ def bootstrap_rows(
     return results, notes
 
 
-def _write(path: Path, text: str) -> Path:
-    path.write_text(text)
-    return path
+def read_predictions(runs: Sequence[Run]) -> dict[Path, Errors]:
+    """Every run's predictions file read and checked against its metrics (one window a
+    prediction, as many as it counts), by file: a file that is missing, empty or short is an
+    error naming it, whether or not a bootstrap reads it."""
+    return {run.predictions: read_errors(run) for run in runs if run.predictions is not None}
+
+
+@dataclass(frozen=True)
+class _Contents:
+    """What a report writes, all of it computed before the first file is written."""
+
+    tables: list[Table]
+    rows: list[Row]
+    bootstrap: Table | None
+    summary: str
+
+
+def _compose(runs: list[Run], notes: list[str], *, draws: int, seed: int) -> _Contents:
+    """Read and check every input file (the predictions too) and compute every table; the
+    bootstrap's notes are appended to ``notes``."""
+    errors = read_predictions(runs)
+    rows = group_rows(runs)
+    tables = build_tables(runs)
+    bootstrap = None
+    if draws > 0:
+        results, bootstrap_notes = bootstrap_rows(
+            rows, draws=draws, seed=seed, read=lambda run: errors[run.predictions]
+        )
+        notes += bootstrap_notes
+        if results:
+            bootstrap = bootstrap_table(results, split=runs[0].split, seed=seed)
+    return _Contents(tables, rows, bootstrap, summary_json(runs))
+
+
+def _write_files(contents: _Contents, folder: Path) -> list[str]:
+    """Write the report's files into ``folder``; their names, in order."""
+    written = []
+
+    def write(name: str, text: str) -> None:
+        (folder / name).write_text(text)
+        written.append(name)
+
+    for t in contents.tables:
+        write(f"{t.name}.md", t.markdown())
+        write(f"{t.name}.csv", t.csv())
+    if any(t.name == "table_i" for t in contents.tables):
+        written.append(plot_frames(contents.rows, folder / "table_i.png").name)
+    extra = constant_row(contents.rows)
+    bars = [*contents.rows, *([extra] if extra else [])]
+    written.append(plot_buckets(bars, folder / "table_iii.png").name)
+    if contents.bootstrap is not None:
+        write("bootstrap.md", contents.bootstrap.markdown())
+        write("bootstrap.csv", contents.bootstrap.csv())
+    write(SUMMARY_FILE, contents.summary)
+    return written
+
+
+def _publish(contents: _Contents, out: Path) -> tuple[Path, ...]:
+    """Write the files into a hidden folder inside ``out``, then rename each into place (so a
+    failure, a plot's or a full disk's, leaves ``out`` as it was) and remove a previous
+    report's files this one did not write; the paths written."""
+    made = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".report-", dir=out))
+    try:
+        names = _write_files(contents, staging)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        if made:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    for name in names:
+        os.replace(staging / name, out / name)
+    shutil.rmtree(staging, ignore_errors=True)
+    for name in REPORT_FILES:  # a previous report's files this one did not write
+        if name not in names:
+            (out / name).unlink(missing_ok=True)
+    return tuple(out / name for name in names)
 
 
 def write_report(
@@ -120,44 +207,26 @@ def write_report(
     seed: int = 0,
     allow_mixed_data: bool = False,
 ) -> Report:
-    """Read ``inputs`` (as :func:`render`) and write the report's files into ``out_dir``.
+    """Read ``inputs`` (as :func:`render`) and write the report's files into ``out_dir``;
+    every input is read and checked, and every table computed, before a file is written.
 
     Args:
         draws: bootstrap draws (0: no bootstrap).
         seed: the bootstrap's seed.
         allow_mixed_data: go on when runs differ in data or split (no bootstrap across them).
+
+    Raises:
+        InputError: ``out_dir`` is an input or lies in a run or sweep folder read.
+        ValueError: an input that cannot be read or used.
     """
     inputs = list(inputs)
     check_out_dir([i for i in inputs if not isinstance(i, Run)], out_dir)
     runs, notes = _runs(inputs, allow_mixed_data)
-    rows = group_rows(runs)
-    tables: list[Table] = build_tables(runs)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-    for t in tables:
-        files += [
-            _write(out / f"{t.name}.md", t.markdown()),
-            _write(out / f"{t.name}.csv", t.csv()),
-        ]
-    if any(t.name == "table_i" for t in tables):
-        files.append(plot_frames(rows, out / "table_i.png"))
-    extra = constant_row(rows)
-    files.append(plot_buckets([*rows, *([extra] if extra else [])], out / "table_iii.png"))
-    if draws > 0:
-        results, bootstrap_notes = bootstrap_rows(rows, draws=draws, seed=seed)
-        notes += bootstrap_notes
-        if results:
-            table = bootstrap_table(results, split=runs[0].split, seed=seed)
-            files += [_write(out / "bootstrap.md", table.markdown())]
-            files += [_write(out / "bootstrap.csv", table.csv())]
-    files.append(_write(out / SUMMARY_FILE, summary_json(runs)))
-    written = {p.name for p in files}
-    for name in REPORT_FILES:  # a previous report's files this one did not write
-        if name not in written:
-            (out / name).unlink(missing_ok=True)
+    check_out_of_runs(runs, out_dir)
+    contents = _compose(runs, notes, draws=draws, seed=seed)
+    files = _publish(contents, Path(out_dir))
     return Report(
-        tables={t.name: t.markdown() for t in tables},
-        files=tuple(files),
+        tables={t.name: t.markdown() for t in contents.tables},
+        files=files,
         notes=tuple(notes),
     )

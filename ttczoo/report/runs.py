@@ -23,9 +23,11 @@ __all__ = [
     "METRICS_FILE",
     "SUMMARY_FILE",
     "SWEEP_FILE",
+    "InputError",
     "Run",
     "check_comparable",
     "check_out_dir",
+    "check_out_of_runs",
     "data_field",
     "load_runs",
     "parse_input",
@@ -52,6 +54,10 @@ REQUIRED = (
 #: What must agree between runs of one report besides the data (:func:`data_field`), and
 #: whether --allow_mixed_data lets it differ.
 COMPARED = (("split", True), ("horizon_s", False), ("bucket_edges", False))
+
+
+class InputError(ValueError):
+    """A problem with the inputs or --out as given, not with the files read: a usage error."""
 
 
 @dataclass(frozen=True)
@@ -279,7 +285,7 @@ def parse_input(text: str) -> tuple[str | None, Path]:
         return None, Path(text)
     label, path = text.split("=", 1)
     if not label:
-        raise ValueError(f"{text}: empty label (LABEL=PATH)")
+        raise InputError(f"{text}: empty label (LABEL=PATH)")
     return label, Path(path)
 
 
@@ -313,12 +319,60 @@ def check_out_dir(inputs: Iterable[str | Path], out_dir: str | Path) -> None:
         kind, where = _kind(folder), folder.resolve()
         if kind in ("sweep", "run") and (out == where or where in out.parents):
             inside = "is" if out == where else "is inside"
-            raise ValueError(
+            raise InputError(
                 f"--out {out_dir} {inside} the {kind} folder {folder} given as input; "
                 "choose another --out"
             )
         if out == where and kind != "summary":
-            raise ValueError(f"--out {out_dir} is the input {folder}; choose another --out")
+            raise InputError(f"--out {out_dir} is the input {folder}; choose another --out")
+
+
+def _run_and_sweep_folders(run: Run) -> list[tuple[str, Path]]:
+    """The folder of ``run`` (when it is on disk: not a summary's record of one gone) and the
+    sweep folders above it, as (kind, folder)."""
+    folder = Path(run.source)
+    if not (folder / METRICS_FILE).is_file():
+        return []
+    found = [("run", folder)]
+    found += [("sweep", p) for p in folder.resolve().parents if (p / SWEEP_FILE).is_file()]
+    return found
+
+
+def check_out_of_runs(runs: Sequence[Run], out_dir: str | Path) -> None:
+    """Raise InputError when ``out_dir`` is or lies inside the folder of a run read, or of the
+    sweep it belongs to: runs found below an input folder are held to the rule of
+    :func:`check_out_dir` too (a report in a run folder would be read as part of the run)."""
+    out = Path(out_dir).resolve()
+    for run in runs:
+        for kind, folder in _run_and_sweep_folders(run):
+            where = folder.resolve()
+            if out == where or where in out.parents:
+                inside = "is" if out == where else "is inside"
+                raise InputError(
+                    f"--out {out_dir} {inside} the {kind} folder {folder} (of run {run.source}); "
+                    "choose another --out"
+                )
+
+
+def check_distinct(found: Sequence[tuple[str, Sequence[Run]]]) -> None:
+    """Raise InputError when one run folder is read twice: the same input given twice, or a
+    run reached from two inputs (``(input, its runs)`` in order)."""
+    first: dict[Path, str] = {}
+    for text, runs in found:
+        for run in runs:
+            if not (Path(run.source) / METRICS_FILE).is_file():
+                continue  # a summary's record: no folder to tell apart
+            key = Path(run.source).resolve()
+            if key not in first:
+                first[key] = text
+                continue
+            earlier = first[key]
+            if earlier == text:
+                raise InputError(f"input {text} is given twice; give each input once")
+            raise InputError(
+                f"the run {run.source} is read from two inputs, {earlier} and {text}; "
+                "give each run once"
+            )
 
 
 def data_field(runs: Sequence[Run]) -> str:
@@ -353,11 +407,13 @@ def load_runs(
 ) -> tuple[list[Run], list[str]]:
     """The runs of ``inputs`` (paths or ``LABEL=PATH``, in order) checked comparable, and the
     notes to print (unfinished sweep runs, mixed data)."""
-    runs, notes = [], []
+    runs, notes, per_input = [], [], []
     for text in inputs:
         found, found_notes = read_input(str(text))
+        per_input.append((str(text), found))
         runs += found
         notes += found_notes
+    check_distinct(per_input)
     if not runs:
         raise ValueError("no inputs")
     return runs, notes + check_comparable(runs, allow_mixed_data=allow_mixed_data)
@@ -372,6 +428,11 @@ def read_errors(run: Run) -> dict[tuple[str, int], float]:
             rows = list(csv.DictReader(f))
     except OSError as e:
         raise ValueError(f"{run.predictions}: {e.strerror}") from None
+    if not rows and int(run.model["count"]) > 0:
+        raise ValueError(
+            f"{run.predictions}: no predictions in it, its {METRICS_FILE} counts "
+            f"{int(run.model['count'])} windows"
+        )
     errors = {}
     try:
         for row in rows:

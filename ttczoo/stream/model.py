@@ -64,6 +64,11 @@ def load_model(reference: str | Path) -> LoadedModel:
     path = Path(text)
     if text.startswith("zoo:") or (not path.exists() and path.suffix == "" and "/" not in text):
         return _from_zoo(text.removeprefix("zoo:"))
+    if path.is_dir():
+        raise ModelLoadError(
+            f"{text}: is a folder, not a checkpoint file (give a .ckpt that fit wrote, in a "
+            "run's checkpoints/ folder, or zoo:NAME for a zoo entry)"
+        )
     if not path.is_file():
         raise ModelLoadError(f"{text}: no such checkpoint file (or zoo:NAME for a zoo entry)")
     return _from_checkpoint(path)
