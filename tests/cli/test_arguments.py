@@ -3,6 +3,8 @@ range, output paths that can be written (nothing created by the check), YAML con
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from ttczoo.cli.arguments import (
@@ -46,6 +48,9 @@ def test_output_paths_are_checked_and_nothing_is_made(tmp_path):
     assert output_file("--out", tmp_path / "new" / "deep" / "x.csv") == tmp_path / "new/deep/x.csv"
     assert output_folder("--out", tmp_path / "new" / "run") == tmp_path / "new" / "run"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]  # no folder, no probe left
+    # an existing file is judged by its own permission, not its folder's (/dev/null, a log)
+    assert output_file("--csv", "/dev/null") == Path("/dev/null")
+    assert output_file("--csv", tmp_path / "file") == tmp_path / "file"
     for check, path, says in (
         (output_file, tmp_path, "is a folder; give a file name"),
         (output_file, tmp_path / "file" / "x.csv", f"{tmp_path / 'file'} is a file, not a"),

@@ -65,6 +65,9 @@ def test_ddp_ranks_share_each_epoch_and_evaluation_gives_every_window_once():
     assert sorted(shares[0] + shares[1]) == dataset  # no window twice: sums equal one process's
     # one process's batches (0-2, 3-5, 6-8, 9-10) dealt in turn: each batch as one process has it
     assert shares == [[0, 1, 2, 6, 7, 8], [3, 4, 5, 9, 10]]
+    # fewer batches than ranks: single windows dealt in turn, none of the ranks left empty
+    small = [list(eval_sampler(range(3), num_replicas=2, rank=r, batch_size=4)) for r in (0, 1)]
+    assert small == [[0, 2], [1]]
     assert [
         len(eval_sampler(dataset, num_replicas=3, rank=r, batch_size=4)) for r in (0, 1, 2)
     ] == [4, 4, 3]

@@ -126,6 +126,10 @@ def output_file(option: str, path: str | os.PathLike) -> Path:
     path = Path(path)
     if path.is_dir():
         raise UserError(f"{option} {path}: is a folder; give a file name", code=USAGE)
+    if path.exists():  # a file (or /dev/null) to overwrite: its own permission, not its folder's
+        if not os.access(path, os.W_OK):
+            raise UserError(f"{option} {path}: cannot write it (permission denied)", code=USAGE)
+        return path
     _writable_folder(option, path.parent, path)
     return path
 

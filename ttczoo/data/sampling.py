@@ -98,17 +98,23 @@ class EvalBatches(DistributedSampler):
     Every window is on exactly one rank (no padding), and every batch holds the very windows it
     holds in one process, so the forecasts are one process's bit for bit (a kernel's rounding may
     depend on the batch it is given). Ranks may get a batch more than others, which evaluation
-    allows. A DistributedSampler, so that Lightning keeps it.
+    allows. With fewer batches than ranks, single windows are dealt in turn instead, so that no
+    rank is left without one (Lightning refuses an empty loader on one rank). A
+    DistributedSampler, so that Lightning keeps it.
     """
 
     def __init__(self, dataset: Sized, *, num_replicas: int, rank: int, batch_size: int) -> None:
         super().__init__(dataset, num_replicas=num_replicas, rank=rank, shuffle=False)
-        n, stride = len(dataset), num_replicas * batch_size
-        self.indices = [
-            i
-            for start in range(rank * batch_size, n, stride)
-            for i in range(start, min(start + batch_size, n))
-        ]
+        n = len(dataset)
+        if -(-n // batch_size) < num_replicas:
+            self.indices = list(range(rank, n, num_replicas))
+        else:
+            stride = num_replicas * batch_size
+            self.indices = [
+                i
+                for start in range(rank * batch_size, n, stride)
+                for i in range(start, min(start + batch_size, n))
+            ]
         self.num_samples = self.total_size = len(self.indices)
 
     def __iter__(self) -> Iterator[int]:
