@@ -43,7 +43,6 @@ import os
 import re
 import signal
 import sys
-import warnings
 from pathlib import Path
 
 import yaml
@@ -140,37 +139,6 @@ def check_config(config: str) -> None:
     yaml_config(config)
 
 
-class _Parsed(Exception):
-    """Raised once fit's parser has read a config: nothing after it (no checkpoint, no class)."""
-
-
-def _fit_parse(args: list[str]) -> None:
-    """Parse ``fit`` with ``args`` as fit does (its LightningCLI and parser), and stop there."""
-    from ttczoo.cli.train import TRAINER_DEFAULTS, TTCCLI, TTCArgumentParser, expand_zoo_configs
-    from ttczoo.data.datamodule import ClipDataModule
-    from ttczoo.module import TTCModule
-
-    class ParseOnly(TTCCLI):
-        def _parse_ckpt_path(self) -> None:  # the first step after the parse
-            raise _Parsed
-
-    # The sweep's own command line is in sys.argv; fit's arguments are given here.
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
-        try:
-            ParseOnly(
-                TTCModule,
-                ClipDataModule,
-                parser_class=TTCArgumentParser,
-                parser_kwargs={"parser_mode": "omegaconf"},
-                trainer_defaults=TRAINER_DEFAULTS,
-                auto_configure_optimizers=False,
-                args=["fit", *expand_zoo_configs(args)],
-            )
-        except _Parsed:
-            return
-
-
 def _culprit(message: str, sweep: Sweep) -> str:
     """The option that a parse error's message quotes: a grid key, an override or else the
     configs."""
@@ -190,12 +158,13 @@ def check_first_run_parses(sweep: Sweep) -> None:
     (the configs, its sweep_run.yaml and the overrides): before a sweep folder is written for
     a grid no run of which can start. Parsing only: no class is built, no data read."""
     import ttczoo.zoo
+    from ttczoo.cli.train import check_training_args
 
     run = sweep.runs[0]
     configs = [a for c in sweep.configs for a in ("--config", c)]
     own = yaml.safe_dump(sweep.run_config(run), sort_keys=False)
     try:
-        _fit_parse([*configs, "--config", own, *sweep.overrides])
+        check_training_args(["fit", *configs, "--config", own, *sweep.overrides])
     except UserError as e:
         raise UserError(
             f"{_culprit(e.message, sweep)}: fit refuses the sweep's first run "

@@ -564,9 +564,37 @@ _RUN_ERRORS: dict[type, str | None] = {
 }
 
 
-def run_training(args: list[str] | None = None, **kwargs) -> TTCCLI:
+class _Parsed(Exception):
+    """Raised once the training parser has read a command line (see :func:`check_training_args`)."""
+
+
+class _ParseOnly(TTCCLI):
+    """The training CLI that stops right after parsing: no checkpoint read, no class built."""
+
+    def _parse_ckpt_path(self) -> None:  # the first step after the parse
+        raise _Parsed
+
+
+def check_training_args(args: list[str]) -> None:
+    """Parse a training command line (``["fit", ...]``) exactly as :func:`run_training` does,
+    and stop there: nothing is read but its configs, nothing built, no seed set.
+
+    Raises:
+        UserError: What ``run_training`` would say of the same arguments.
+    """
+    with warnings.catch_warnings():  # a caller with a command line of its own in sys.argv
+        warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
+        try:
+            run_training(args, cli_class=_ParseOnly)
+        except _Parsed:
+            return
+
+
+def run_training(
+    args: list[str] | None = None, *, cli_class: type[TTCCLI] = TTCCLI, **kwargs
+) -> TTCCLI:
     """Run one training subcommand; `args` as on the command line (after ``python -m ttczoo``),
-    default ``sys.argv[1:]``.
+    default ``sys.argv[1:]``; ``kwargs`` go to the LightningCLI ``cli_class``.
 
     Raises:
         UserError: bad arguments or config files, a bad checkpoint, data that cannot be used, a
@@ -583,7 +611,7 @@ def run_training(args: list[str] | None = None, **kwargs) -> TTCCLI:
     files = config_files(sys.argv[1:] if args is None else args)
     quiet_third_party()
     try:
-        return TTCCLI(
+        return cli_class(
             TTCModule,
             ClipDataModule,
             parser_class=TTCArgumentParser,
