@@ -14,6 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "ttczoo"
 ALLOWED = {
     "task": set(),
     "cache": set(),
+    "files": set(),
     "registry": set(),
     "metrics": set(),
     "event_metrics": set(),
@@ -30,7 +31,7 @@ ALLOWED = {
     "baselines": {"data", "metrics", "event_metrics", "task", "cache"},
     # Streaming sits on TTCNet and the zoo; it reads sources with the data's image listing.
     "stream": {"models", "data", "zoo", "task"},
-    "export": {"models", "stream", "registry", "task", "cache", "__init__"},
+    "export": {"models", "stream", "registry", "task", "cache", "files", "__init__"},
     "publish": {
         "__init__",
         "module",
@@ -49,7 +50,7 @@ ALLOWED = {
     },  # fmt: skip
     # Experiments: the sweep launches `fit` in subprocesses; the report reads run folders.
     "sweep": {"cli", "results"},
-    "report": {"plots", "results"},  # files only: nothing that imports torch
+    "report": {"plots", "results", "files"},  # files only: nothing that imports torch
     "__main__": {"cli"},
     "__init__": set(),  # its public names are imported lazily, by module name
 }

@@ -18,12 +18,9 @@ an export folder holds the head's weights (``head.safetensors``) and enough of i
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import shutil
-import tempfile
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -31,6 +28,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from ttczoo.files import staged_into
 from ttczoo.models import TTCNet
 from ttczoo.models.heads import Head, MLPHead
 from ttczoo.models.parts import BACKBONES, FUSERS, HEADS
@@ -500,57 +498,19 @@ def input_spec_of(metadata: Mapping[str, Any]) -> InputSpec:
 GRAPH_NAMES = ("encoder", "fuser_head", "net", "encoder_reduced", "fuser_head_reduced")
 
 
-def _missing_folders(folder: Path) -> list[Path]:
-    """``folder`` and those of its parents that do not exist yet, deepest first."""
-    missing = []
-    while not folder.exists() and folder != folder.parent:
-        missing.append(folder)
-        folder = folder.parent
-    return missing
-
-
-@contextlib.contextmanager
-def staged_folder(out_dir: str | Path, suffix: str) -> Iterator[Path]:
-    """A hidden folder inside ``out_dir`` to write an export into: its files replace the
-    earlier export's there when the block ends well; otherwise it is removed, with ``out_dir``
-    if this call made it, so a failed export leaves ``out_dir`` as it was (its other files
-    kept).
+def staged_folder(out_dir: str | Path, suffix: str) -> AbstractContextManager[Path]:
+    """A hidden folder inside ``out_dir`` to write an export into (``files.staged_into``): its
+    files replace the earlier export's there when the block ends well, ``export.json`` last
+    (until it is there the folder does not read as an export); otherwise ``out_dir`` is left as
+    it was (its other files kept).
 
     Args:
         out_dir: The export folder (made when missing).
         suffix: The graphs' suffix (``.onnx``, ``.pt``): an earlier export's graphs of that
             suffix that this one does not write are removed (another model's encoder).
     """
-    folder = Path(out_dir)
-    made = _missing_folders(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    # Inside the folder, not beside it: the same file system (renames are atomic) and no need
-    # to write in its parent.
-    staging = Path(tempfile.mkdtemp(prefix=".export-", dir=folder))
-    try:
-        yield staging
-        _move_in(staging, folder, suffix)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        for parent in made:  # deepest first; a folder someone else wrote in meanwhile stays
-            with contextlib.suppress(OSError):
-                parent.rmdir()
-        raise
-    shutil.rmtree(staging, ignore_errors=True)
-
-
-def _move_in(staging: Path, folder: Path, suffix: str) -> None:
-    """Rename a complete export's files from ``staging`` into ``folder``, ``export.json`` last:
-    until it is there the folder does not read as an export (never as a mix of two)."""
-    (folder / METADATA_FILE).unlink(missing_ok=True)
-    written = {file.name for file in staging.iterdir()}
-    for name in sorted(written - {METADATA_FILE}):
-        os.replace(staging / name, folder / name)
-    for name in GRAPH_NAMES:
-        stale = folder / f"{name}{suffix}"
-        if stale.name not in written and stale.is_file():
-            stale.unlink()
-    os.replace(staging / METADATA_FILE, folder / METADATA_FILE)
+    stale = [f"{name}{suffix}" for name in GRAPH_NAMES]
+    return staged_into(out_dir, prefix=".export-", last=METADATA_FILE, stale=stale)
 
 
 def write_metadata(folder: Path, metadata: Mapping[str, Any]) -> Path:

@@ -7,13 +7,11 @@ Table I and III as ``.png``), ``bootstrap.md``/``.csv`` (when the runs have pred
 
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from ttczoo.files import staged_into
 from ttczoo.report.bootstrap import Bootstrap, bootstrap_errors
 from ttczoo.report.figures import plot_buckets, plot_frames
 from ttczoo.report.runs import (
@@ -180,22 +178,8 @@ def _publish(contents: _Contents, out: Path) -> tuple[Path, ...]:
     """Write the files into a hidden folder inside ``out``, then rename each into place (so a
     failure, a plot's or a full disk's, leaves ``out`` as it was) and remove a previous
     report's files this one did not write; the paths written."""
-    made = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=".report-", dir=out))
-    try:
+    with staged_into(out, prefix=".report-", stale=REPORT_FILES) as staging:
         names = _write_files(contents, staging)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        if made:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
-    for name in names:
-        os.replace(staging / name, out / name)
-    shutil.rmtree(staging, ignore_errors=True)
-    for name in REPORT_FILES:  # a previous report's files this one did not write
-        if name not in names:
-            (out / name).unlink(missing_ok=True)
     return tuple(out / name for name in names)
 
 
