@@ -93,6 +93,37 @@ def _save_checkpoint(model: TTCModule, path):
     return path
 
 
+def test_the_net_runs_channels_last_unless_told_not_to_with_the_same_results(tmp_path):
+    clip = torch.randint(0, 255, (3, 2, 3, 16, 16), dtype=torch.uint8)
+    fast, plain = _tiny(num_frames=2, target_mean=2.5), _tiny(num_frames=2, target_mean=2.5)
+    plain = _tiny(num_frames=2, target_mean=2.5, channels_last=False)
+    plain.load_state_dict(fast.state_dict())  # copies values into each one's own layout
+    convs = [p for p in fast.net.parameters() if p.dim() == 4]
+    # (a 1x1 kernel is laid out the same either way)
+    assert all(p.is_contiguous(memory_format=torch.channels_last) for p in convs)
+    assert any(not p.is_contiguous() for p in convs)
+    assert all(p.is_contiguous() for p in plain.net.parameters())
+    torch.testing.assert_close(fast.eval()(clip), plain.eval()(clip), rtol=1e-5, atol=1e-5)
+    # A checkpoint restores into the layout its hyperparameters ask for, and so do its weights
+    # read elsewhere (a channels-last file into a default net).
+    restored = TTCModule.load_from_checkpoint(_save_checkpoint(fast, tmp_path / "m.ckpt"))
+    assert all(
+        p.is_contiguous(memory_format=torch.channels_last)
+        for p in restored.net.parameters()
+        if p.dim() == 4
+    )
+    net = create_model(
+        "resnet8",
+        "pool",
+        backbone_args={"in_channels": 3, "image_size": 16},
+        head_args={"hidden_features": 4},
+        num_frames=2,
+    )
+    net.load_weights(str(tmp_path / "m.ckpt"))
+    assert all(p.is_contiguous() for p in net.parameters())
+    torch.testing.assert_close(net.eval()(clip), plain.net(clip), rtol=1e-5, atol=1e-5)
+
+
 def test_a_checkpoint_records_the_actual_target_mean_and_no_init_weights(tmp_path):
     """The weights are in the checkpoint: rebuilding it needs neither their file nor the data."""
     source = _tiny()

@@ -42,7 +42,7 @@ from ttczoo.event_metrics import (
     format_event_table,
 )
 from ttczoo.metrics import HorizonMAE, format_bucket_table, whole_second_edges
-from ttczoo.models import TTCNet, create_model
+from ttczoo.models import TTCNet, create_model, set_channels_last
 from ttczoo.models.forecast import Forecast, decode_forecast, seconds_in_horizon
 from ttczoo.task import HORIZON_S
 
@@ -102,6 +102,10 @@ class TTCModule(L.LightningModule):
         target_recall: share of validation near collisions the chosen threshold must catch.
         optimizer: optimiser factory; the paper's SGD with lr 0.001 by default.
         lr_scheduler: optional scheduler factory (stepped per epoch, monitoring val/mae).
+        channels_last: keep the net's convolution weights channels-last (NHWC), so that its
+            convolutions run in that layout: oneDNN's own on a CPU (ResNet-8 trains 1.3-1.8x
+            faster there) and what tensor cores want under AMP; results are equal up to float
+            rounding. False keeps PyTorch's default NCHW.
     """
 
     def __init__(
@@ -123,6 +127,7 @@ class TTCModule(L.LightningModule):
         target_recall: float = 0.95,
         optimizer: OptimizerCallable = torch.optim.SGD,
         lr_scheduler: LRSchedulerCallable | None = None,
+        channels_last: bool = True,
     ) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["optimizer", "lr_scheduler"])
@@ -144,6 +149,7 @@ class TTCModule(L.LightningModule):
             if target_mean is not None:
                 self.net.set_target_mean(target_mean)  # an explicit mean wins over the file's
             self._target_mean_set = True
+        set_channels_last(self.net, channels_last)
         self.horizon_s = horizon_s
         if bucket_edges is None:
             bucket_edges = whole_second_edges(horizon_s)

@@ -17,7 +17,7 @@ import pytest
 import torch
 
 from tests.models.helpers import on_meta, shapes
-from ttczoo.models import Backbone
+from ttczoo.models import Backbone, set_channels_last
 from ttczoo.models.parts import BACKBONES, FUSERS, HEADS
 
 SIZES = (32, 64)  # tried in turn: AlexNet needs 63 px
@@ -66,6 +66,11 @@ def small(backbones: dict, name: str) -> tuple[dict, Backbone]:
     return backbones[name]
 
 
+def _channels_last(p: torch.Tensor) -> bool:
+    fmt = {4: torch.channels_last, 5: torch.channels_last_3d}.get(p.dim())
+    return fmt is not None and p.is_contiguous(memory_format=fmt) and not p.is_contiguous()
+
+
 def output_shape(backbone: Backbone, batch: int, num_frames: int) -> tuple[int, ...]:
     t, h, w = backbone.feature_shape(num_frames)
     return batch, t, backbone.out_channels, h, w
@@ -88,6 +93,32 @@ def test_backbone_forward_backward(backbones, name: str) -> None:
     out.square().mean().backward()
     assert x.grad is not None and x.grad[:, 0].abs().sum() > 0  # the oldest frame counts too
     assert all(p.grad is not None for p in backbone.parameters() if p.requires_grad)
+
+
+@pytest.mark.parametrize("name", CPU_RUNS)
+def test_backbone_computes_the_same_channels_last(backbones, name: str) -> None:
+    _, backbone = small(backbones, name)
+    backbone.eval()
+    spec = backbone.input_spec
+    x = torch.randn(
+        2, 2, spec.channels, *spec.image_size, generator=torch.Generator().manual_seed(0)
+    )
+    with torch.no_grad():
+        expected = backbone(x)
+        try:
+            set_channels_last(backbone)
+            assert any(_channels_last(p) for p in backbone.parameters())
+            got = backbone(x)
+            # and gradients flow in that layout (frozen layers have none to check)
+            backbone.train().zero_grad(set_to_none=True)
+            with torch.enable_grad():
+                backbone(x).square().mean().backward()
+            assert all(p.grad is not None for p in backbone.parameters() if p.requires_grad)
+        finally:
+            set_channels_last(backbone, False)
+            backbone.zero_grad(set_to_none=True)
+    assert all(p.is_contiguous() for p in backbone.parameters())
+    torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
 
 
 @pytest.mark.parametrize("name", CPU_RUNS)
@@ -172,6 +203,23 @@ def test_fuser_width_and_backward(name: str, num_frames: int) -> None:
     out.square().mean().backward()
     assert x.grad is not None and x.grad.abs().sum() > 0
     assert all(p.grad is not None for p in fuser.parameters())
+
+
+@pytest.mark.parametrize("name", FUSERS.names())
+def test_fuser_computes_the_same_on_channels_last_maps(name: str) -> None:
+    # A channels-last backbone hands its fuser channels-last maps (strided, not NCHW).
+    torch.manual_seed(0)
+    fuser = FUSERS.build(name, 8, 6, (3, 4)).eval()
+    x = torch.randn(2 * 6, 8, 3, 4)
+    maps = x.contiguous(memory_format=torch.channels_last).unflatten(0, (2, 6))
+    with torch.no_grad():
+        expected = fuser(x.unflatten(0, (2, 6)))
+        set_channels_last(fuser)
+        got = fuser(maps)
+    torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-5)
+    maps.requires_grad_(True)
+    fuser.train()(maps).square().mean().backward()
+    assert maps.grad is not None and maps.grad.abs().sum() > 0
 
 
 @pytest.mark.parametrize("name", FUSERS.names())

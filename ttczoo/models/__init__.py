@@ -12,7 +12,7 @@ from ttczoo.models import fusers as fusers  # isort: skip
 from ttczoo.models import heads as heads  # isort: skip
 from ttczoo.models.backbones.base import Backbone, FrameBackbone
 from ttczoo.models.heads import Head
-from ttczoo.models.net import TTCNet, create_model, list_models
+from ttczoo.models.net import TTCNet, create_model, list_models, set_channels_last
 from ttczoo.models.spec import InputSpec
 from ttczoo.models.weights import LoadReport, WeightLayout, load_weights
 
@@ -30,4 +30,5 @@ __all__ = [
     "create_model",
     "list_models",
     "load_weights",
+    "set_channels_last",
 ]

@@ -36,7 +36,7 @@ from ttczoo.models.weights import (
 )
 from ttczoo.task import HORIZON_S
 
-__all__ = ["TTCNet", "create_model", "list_models"]
+__all__ = ["TTCNet", "create_model", "list_models", "set_channels_last"]
 
 
 class TTCNet(nn.Module):
@@ -80,6 +80,9 @@ class TTCNet(nn.Module):
         self.register_buffer(
             "target_mean", torch.tensor(float(target_mean), dtype=torch.float32), persistent=True
         )
+        # State dicts come out NCHW whatever the layout in memory (set_channels_last), so that
+        # any writer takes them (safetensors refuses strided tensors) and files do not differ.
+        self.register_state_dict_post_hook(_contiguous_state)
 
     @property
     def input_spec(self) -> InputSpec:
@@ -230,6 +233,39 @@ def create_model(
         target_mean=target_mean,
         horizon_s=horizon_s,
     )
+
+
+def _contiguous_state(module: nn.Module, state: dict, prefix: str, local_metadata: dict) -> None:
+    for key, value in state.items():
+        # keep_vars=True asks for the parameters themselves: those stay as they are
+        if key.startswith(prefix) and not isinstance(value, nn.Parameter):
+            if not value.is_contiguous():
+                state[key] = value.contiguous()
+
+
+def set_channels_last(module: nn.Module, enabled: bool = True) -> nn.Module:
+    """Store ``module``'s 4-D and 5-D parameters channels-last (NHWC, NDHWC), or contiguous
+    (NCHW, NCDHW) with ``enabled=False``, in place; returns ``module``.
+
+    A convolution whose weight is channels-last runs channels-last on its input too, and so do
+    the layers after it. On CPU that is oneDNN's native layout: small nets such as ResNet-8 train
+    1.3-1.8x and infer up to 2x faster than in NCHW, which oneDNN reorders at every convolution
+    (``benchmarks/memory_format.py``); on a GPU it is the layout tensor cores want under AMP.
+    Values are unchanged, results equal up to float rounding. ``Module.to(memory_format=...)``
+    is not enough: it gives every tensor one format, and 3-D convolutions' 5-D weights (I3D,
+    the conv3d fuser) need ``channels_last_3d``.
+    """
+    formats = (
+        {4: torch.channels_last, 5: torch.channels_last_3d}
+        if enabled
+        else {4: torch.contiguous_format, 5: torch.contiguous_format}
+    )
+    with torch.no_grad():
+        for param in module.parameters():
+            fmt = formats.get(param.dim())
+            if fmt is not None and not param.is_contiguous(memory_format=fmt):
+                param.data = param.data.contiguous(memory_format=fmt)
+    return module
 
 
 def list_models() -> dict[str, list[str]]:

@@ -16,7 +16,7 @@ from typing import Protocol
 import torch
 from torch import Tensor
 
-from ttczoo.models import TTCNet
+from ttczoo.models import TTCNet, set_channels_last
 
 __all__ = ["Runtime", "TorchRuntime"]
 
@@ -41,13 +41,18 @@ class TorchRuntime:
     Args:
         net: The net (put in eval mode here: BatchNorm uses its running statistics).
         device: Where to run it.
+        channels_last: Store its convolution weights channels-last (in place; see
+            :func:`~ttczoo.models.set_channels_last`): a frame then stays in the layout it was
+            decoded in, and small nets run up to 2x faster on a CPU.
     """
 
     name = "torch"
 
-    def __init__(self, net: TTCNet, *, device: str | torch.device = "cpu") -> None:
+    def __init__(
+        self, net: TTCNet, *, device: str | torch.device = "cpu", channels_last: bool = True
+    ) -> None:
         self.device = torch.device(device)
-        self.net = net.eval().to(self.device)
+        self.net = set_channels_last(net.eval().to(self.device), channels_last)
         self.frame_wise = bool(getattr(net.backbone, "frame_wise", False))
         splits = getattr(net.fuser, "splits_frames", None)
         #: True when the fuser's per-frame step runs in ``encode_cached``, not ``fuse_cached``.
