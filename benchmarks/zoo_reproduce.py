@@ -25,7 +25,7 @@ from pathlib import Path
 import ttczoo.zoo
 from ttczoo.cli.train import run_training
 from ttczoo.report.bootstrap import bootstrap_errors, format_bootstrap
-from ttczoo.world.benchmark import BENCHMARKS
+from ttczoo.world.benchmark import BENCHMARKS, Benchmark
 
 
 def _entries(names: list[str]) -> list:
@@ -41,7 +41,14 @@ def _entries(names: list[str]) -> list:
 
 
 def _zoo_args(m, args) -> list[str]:
-    """What a user types to evaluate entry ``m`` on its benchmark (quiet)."""
+    """What a user types to evaluate entry ``m`` on its benchmark (quiet), rendered at the
+    entry's input size."""
+    rendering = Benchmark(m.metrics["benchmark"]).at_size(int(m.input["image_size"][0]))
+    size = (
+        []
+        if rendering.render_size is None
+        else ["--data.source.render_size", str(rendering.render_size)]
+    )
     return [
         "--config",
         f"zoo:{m.name}",
@@ -57,6 +64,7 @@ def _zoo_args(m, args) -> list[str]:
         "false",
         "--trainer.enable_progress_bar",
         "false",
+        *size,
     ]
 
 

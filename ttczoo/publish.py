@@ -376,8 +376,7 @@ def add_checkpoint(
     hp = without_weight_files(hp)  # the entry's weights are its own file
     dm_hp = dict(ckpt.get("datamodule_hyper_parameters") or {})
     trained = source_from_config(dm_hp["source"]) if isinstance(dm_hp.get("source"), dict) else None
-    source = Benchmark(benchmark) if benchmark is not None else trained
-    if source is None:
+    if benchmark is None and trained is None:
         raise ZooError(
             f"{checkpoint}: holds no data source in its hyperparameters; pass benchmark="
         )
@@ -395,6 +394,10 @@ def add_checkpoint(
             f"{checkpoint}: its net.* weights do not fit the architecture its hyperparameters "
             f"describe ({hp['backbone']} + {hp['fuser']} + {hp['head']}): {e}"
         ) from None
+    # A benchmark named here is rendered as the net reads it: the same windows at its size.
+    source = (
+        trained if benchmark is None else Benchmark(benchmark).at_size(net.input_spec.image_size[0])
+    )
     weights = folder / f"{name}.safetensors"
     # Written beside the entry under a temporary name, tested from there, and moved into place
     # with the manifest: a failed test leaves the zoo (and an entry being replaced) as it was.
@@ -560,7 +563,7 @@ def calibrate_entry(
             "nor an event probability; there is nothing to calibrate"
         )
     datamodule = ClipDataModule(
-        Benchmark(label),
+        Benchmark(label).at_size(int(manifest.input["image_size"][0])),  # the net's own input
         num_frames=manifest.num_frames,
         frame_stride=int(manifest.input.get("frame_stride", 1)),
         horizon_s=float(manifest.model["horizon_s"]),

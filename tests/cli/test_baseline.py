@@ -161,6 +161,33 @@ def test_zoo_entries_are_rows_on_the_same_windows(world_home, tmp_path, monkeypa
         main(["baseline", *args, "--models", "benchmark"])
 
 
+def test_an_entry_is_scored_on_the_benchmark_rendered_at_its_input_size(world_home, monkeypatch):
+    import dataclasses
+    from types import SimpleNamespace
+
+    from ttczoo.cli.baseline import entry_frames
+    from ttczoo.data.datamodule import ClipDataModule
+    from ttczoo.world import WORLD_VERSION, Benchmark
+    from ttczoo.world.benchmark import BENCHMARKS, DataBenchmark
+
+    tiny = DataBenchmark("tiny-synth", 3, TINY_WORLD, world_version=WORLD_VERSION)
+    monkeypatch.setitem(BENCHMARKS, tiny.label, tiny)
+    data = ClipDataModule(Benchmark("tiny-synth"), num_frames=2)
+    data.prepare_data()
+    windows = data.windows("test")
+
+    def net(size):
+        return SimpleNamespace(input_spec=SimpleNamespace(image_size=(size, size)))
+
+    own = entry_frames(net(16), data).read(windows, 0, "left")
+    larger = entry_frames(net(24), data).read(windows, 0, "left")  # generated on first use
+    assert own.shape[-3:-1] == (16, 16) and larger.shape[-3:-1] == (24, 24)
+    assert own.shape[0] == larger.shape[0] == 2
+    # other sources: their own frames, whatever the net's size
+    world = ClipDataModule(dataclasses.replace(TINY_WORLD), num_frames=2)
+    assert entry_frames(net(24), world).read(windows, 0, "left").shape[-3:-1] == (16, 16)
+
+
 def test_detection_scores_trackers_by_their_alarm_rule_on_every_window(world_home, capsys):
     import numpy as np
 

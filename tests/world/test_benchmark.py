@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import pickle
 
+import numpy as np
 import pytest
 
 from tests.world.helpers import TINY_WORLD
@@ -86,7 +87,7 @@ def test_the_benchmark_source_is_a_name_and_fixes_its_split():
         Benchmark("ttc-synth@1", held_out=True)
     assert source.config() == {
         "class_path": "ttczoo.world.benchmark.Benchmark",
-        "init_args": {"name": "ttc-synth", "held_out": False},
+        "init_args": {"name": "ttc-synth", "held_out": False, "render_size": None},
     }
     assert source_from_config(source.config()) == source
     assert source_from_config({"class_path": "Benchmark", "init_args": {}}) == source
@@ -151,8 +152,44 @@ def test_the_test_split_scores_every_window_whatever_the_eval_step(tiny_benchmar
     assert len(data.dataset("test")) == len(ref.windows("test"))
     assert data.hparams["source"] == {
         "class_path": "ttczoo.world.benchmark.Benchmark",
-        "init_args": {"name": "tiny-synth", "held_out": False},
+        "init_args": {
+            "name": "tiny-synth",
+            "held_out": False,
+            "render_size": None,
+        },
     }
+
+
+def test_a_benchmark_rendered_at_another_size_has_the_same_windows(tiny_benchmark):
+    own = Benchmark("tiny-synth")
+    larger = Benchmark("tiny-synth", render_size=24)
+    assert own.at_size(24) == larger and larger.at_size(16) == own
+    assert Benchmark("tiny-synth", render_size=16).world is tiny_benchmark.world
+    assert larger.world.image_size == 24 and not larger.world.stereo  # the left camera only
+    assert own.world.stereo and own.world is tiny_benchmark.world
+    assert larger.world.cache_key() != own.world.cache_key()
+    # The held-out style is rendered alike.
+    assert Benchmark("tiny-synth", held_out=True, render_size=24).world.image_size == 24
+    larger.prepare()
+    for split in ("train", "val", "test"):
+        a = own.windows(split, RULE, with_targets_only=False)
+        b = larger.windows(split, RULE, with_targets_only=False)
+        assert a.end_frame.tolist() == b.end_frame.tolist()
+        assert a.recording.tolist() == b.recording.tolist()
+        np.testing.assert_array_equal(a.ttc_s, b.ttc_s)  # NaN: no target, in both
+        np.testing.assert_array_equal(a.observed_s, b.observed_s)
+    assert larger.split_names() == own.split_names()
+    assert larger.target_stats(RULE) == own.target_stats(RULE)
+    frames = larger.frames()
+    item = ClipDataModule(larger, num_frames=2).dataset("test")[0]
+    assert tuple(item["clip"].shape[-2:]) == (24, 24)
+    assert "rendered at 24 px" in larger.describe()
+    assert frames is not None
+    with pytest.raises(ValueError, match="at least 16 px"):
+        Benchmark("tiny-synth", render_size=8)
+    with pytest.raises(TypeError, match="whole number of pixels"):
+        Benchmark("tiny-synth", render_size=24.5)
+    assert source_from_config(larger.config()) == larger
 
 
 def test_a_benchmark_can_fix_a_test_step(monkeypatch, tiny_benchmark):

@@ -105,7 +105,7 @@ def entry_event_probability(name: str, data, split: str):
     if not net.head.has_event:
         return None
     windows = data.windows(split, with_targets_only=False)
-    dataset = ClipDataset(data.source.frames(), windows, cameras=("left",))
+    dataset = ClipDataset(entry_frames(net, data), windows, cameras=("left",))
     loader = DataLoader(dataset, batch_size=data.batch_size, num_workers=data.num_workers)
     with torch.inference_mode():
         out = [net.head.event_probability(net(b["clip"])) for b in loader]
@@ -134,6 +134,17 @@ def score_entry_detection(name: str, data, split: str) -> dict[str, float] | Non
         torch.from_numpy(windows.end_frame),
     )
     return metric.compute()
+
+
+def entry_frames(net, data):
+    """What reads the frames a zoo entry is scored on: on a benchmark, its rendering at the
+    net's input size (the same windows; generated on first use), else the data's own."""
+    at_size = getattr(data.source, "at_size", None)
+    if at_size is None:
+        return data.source.frames()
+    source = at_size(net.input_spec.image_size[0])
+    source.prepare()
+    return source.frames()
 
 
 def benchmark_entries(data) -> list[str]:
@@ -166,7 +177,7 @@ def entry_forecasts(name: str, data, split: str):
             f"error: zoo entry {name} reads {net.num_frames} frames, the table's windows have "
             f"{data.num_frames} (--model.num_frames)"
         )
-    dataset = ClipDataset(data.source.frames(), data.windows(split), cameras=("left",))
+    dataset = ClipDataset(entry_frames(net, data), data.windows(split), cameras=("left",))
     loader = DataLoader(dataset, batch_size=data.batch_size, num_workers=data.num_workers)
     with torch.inference_mode():
         out = [net.predict_seconds(b["clip"]) for b in loader]  # in [0, horizon_s]

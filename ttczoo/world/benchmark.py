@@ -174,15 +174,27 @@ class Benchmark(ClipSource):
         held_out: Score the benchmark's held-out style instead: every one of its recordings is
             test, train and val are empty, and the target statistics (the constant baseline)
             stay those of the benchmark's own training split.
+        render_size: Render the benchmark's recordings at this square size instead of its own
+            (None): the same people, paths, labels, split and windows, so that a net reading
+            more pixels is scored on the windows the others are; generated into a cache of its
+            own on first use, with the left camera only (``ttc-synth@2`` at 112 px takes
+            16 GB so), so the data's ``stereo`` option has no right camera to draw there. (Not
+            ``image_size``: a config switching ``data.source`` from a ``SyntheticWorld`` would
+            carry that world's value over.)
     """
 
     name: str = "ttc-synth"
     held_out: bool = False
+    render_size: int | None = None
 
     def __post_init__(self) -> None:
         self.definition.check_world_version()  # also refuses an unknown name, listing the known
         if self.held_out and self.definition.held_out is None:
             raise ValueError(f"benchmark {self.definition.label} has no held-out style")
+        size = self.render_size
+        if size is not None and (isinstance(size, bool) or not isinstance(size, int)):
+            raise TypeError(f"render_size must be a whole number of pixels, got {size!r}")
+        self.world  # noqa: B018 - builds the rendered world: a size it cannot take fails now
 
     @property
     def definition(self) -> DataBenchmark:
@@ -190,8 +202,20 @@ class Benchmark(ClipSource):
 
     @property
     def world(self) -> SyntheticWorld:
-        """The world the windows come from (the held-out one with ``held_out``)."""
-        return self.definition.held_out if self.held_out else self.definition.world
+        """The world the windows come from (the held-out one with ``held_out``), rendered at
+        ``render_size``."""
+        return self._rendered(self.definition.held_out if self.held_out else self.definition.world)
+
+    def _rendered(self, world: SyntheticWorld) -> SyntheticWorld:
+        if self.render_size is None or self.render_size == world.image_size:
+            return world
+        return dataclasses.replace(world, image_size=self.render_size, stereo=False)
+
+    def at_size(self, image_size: int) -> Benchmark:
+        """This benchmark rendered at ``image_size`` px (itself at its own size): the same
+        windows, for a net whose input is that size."""
+        own = image_size == self.definition.world.image_size
+        return dataclasses.replace(self, render_size=None if own else int(image_size))
 
     def _split(self, split: Split) -> Split:
         # The held-out world has no val or test share: all its recordings are in "train",
@@ -227,8 +251,11 @@ class Benchmark(ClipSource):
         return self.world.frames()
 
     def target_stats(self, rule: WindowRule) -> tuple[float, float]:
-        return self.definition.world.target_stats(rule)
+        # The benchmark's own training split, read from the rendering in use (labels do not
+        # depend on it), so that a larger rendering needs no second world on disk.
+        return self._rendered(self.definition.world).target_stats(rule)
 
     def describe(self) -> str:
         style = " (held-out style)" if self.held_out else ""
-        return f"benchmark {self.definition.label}{style}: {self.world.describe()}"
+        size = f" rendered at {self.render_size} px" if self.render_size is not None else ""
+        return f"benchmark {self.definition.label}{style}{size}: {self.world.describe()}"
