@@ -145,9 +145,11 @@ def test_a_video_that_breaks_mid_way_keeps_complete_files_and_names_the_frame(tm
         (["seq", "--model", "notes.ckpt"], "error: notes.ckpt: not a readable ttczoo checkpoint"),
         (["seq", "--model", "seq"], "error: seq: is a folder, not a checkpoint file"),
         (["seq", "--show"], "error: --show needs"),
+        # before the model is looked for, let alone loaded
+        (["seq", "--show", "--model", "nothing.ckpt"], "error: --show needs a display"),
     ],
 )
-def test_bad_input_is_one_message(tmp_path, monkeypatch, args, says):
+def test_bad_input_is_one_message(tmp_path, monkeypatch, capsys, args, says):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
@@ -155,7 +157,20 @@ def test_bad_input_is_one_message(tmp_path, monkeypatch, args, says):
     (tmp_path / "notes.ckpt").write_text("not a checkpoint")
     with pytest.raises(SystemExit) as info:
         main(["stream", *args, "--quiet"])
-    assert str(info.value).startswith(says), str(info.value)
+    # a message as the exit's value, or printed before an exit status
+    said = capsys.readouterr().err.strip() if isinstance(info.value.code, int) else str(info.value)
+    assert said.startswith(says) and info.value.code != 0, said
+
+
+def test_show_on_a_headless_opencv_says_so_before_the_model_loads(tmp_path, monkeypatch, capsys):
+    import cv2
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(cv2, "getBuildInformation", lambda: "  GUI:    NONE\n  Media I/O:\n")
+    write_images(tmp_path / "seq", 3)
+    with pytest.raises(SystemExit) as info:
+        main(["stream", str(tmp_path / "seq"), "--show", "--model", "nothing.ckpt", "--quiet"])
+    assert "headless build" in str(info.value) + capsys.readouterr().err
 
 
 def _no_gpu() -> str:

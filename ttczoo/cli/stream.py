@@ -242,6 +242,12 @@ def _check(args) -> None:
     if args.runtime == "torch":
         _check_device(args.device)
     _check_outputs(args, args.csv or _default_csv(args.source))
+    if args.show:
+        from ttczoo.stream.writers import window_problem
+
+        problem = window_problem()
+        if problem is not None:
+            raise UserError(problem)
 
 
 def main(argv: list[str]) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 from pathlib import Path
 
 import cv2
@@ -146,12 +147,26 @@ class WindowUnavailable(RuntimeError):
     """No window can be shown here (no display, or OpenCV built without a GUI)."""
 
 
+def window_problem() -> str | None:
+    """Why no window can be shown here (None: one can, as far as can be told without opening
+    one), so that ``--show`` fails before the model loads."""
+    if os.name != "nt" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return "--show needs a display (DISPLAY is not set)"
+    if re.search(r"^\s*GUI:\s*NONE\s*$", cv2.getBuildInformation(), re.MULTILINE):
+        return (
+            "--show needs OpenCV with a GUI: this one is a headless build (pip install "
+            "opencv-python instead of opencv-python-headless)"
+        )
+    return None
+
+
 class Window:
     """A live window of the overlay; ``q`` or Esc asks the stream to stop."""
 
     def __init__(self, title: str) -> None:
-        if os.name != "nt" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            raise WindowUnavailable("--show needs a display (DISPLAY is not set)")
+        problem = window_problem()
+        if problem is not None:
+            raise WindowUnavailable(problem)
         self.title = title
         try:
             cv2.namedWindow(title, cv2.WINDOW_NORMAL)
