@@ -1,13 +1,13 @@
 # Zoo entry resnet8_concat6_hazard_112px.synth2: resnet8_concat6_hazard.synth2's recipe at 112 px
-# instead of 64 (3x the pixels), on the same recordings,
-# labels and windows of ttc-synth@2 rendered at 112 px (the left camera: 16 GB of frames, generated
-# on first use, so no stereo pairs). The same augmentation, weight decay and training budget per
-# epoch (1,050 random batches of event, event-free and censored windows); a 6-epoch cosine
-# schedule, because an epoch costs ~3x as much as at 64 px on a CPU.
+# instead of 64 (3x the pixels), on the same recordings, labels and windows of ttc-synth@2
+# rendered at 112 px (data.source.render_size; the left camera only: 15 GB, generated on first
+# use), so there are no stereo pairs to draw and an epoch is every training window of the left
+# camera, 867 batches of 32 (the 64 px recipe draws 1,050 batches from twice as many). The same
+# augmentation and weight decay; a 5-epoch cosine schedule, because an epoch costs ~3x as much as
+# at 64 px on a CPU.
 seed_everything: 0
 trainer:
-  max_epochs: 6
-  limit_train_batches: 1050   # a fresh random 1,050 of the shuffled batches every epoch
+  max_epochs: 5
   accelerator: auto
   devices: 1
   log_every_n_steps: 50
@@ -40,7 +40,7 @@ model:
   lr_scheduler:
     class_path: torch.optim.lr_scheduler.CosineAnnealingLR
     init_args:
-      T_max: 6
+      T_max: 5
 data:
   source:               # fixed world and split (ttczoo/world/benchmark.py); test scores every window
     class_path: Benchmark

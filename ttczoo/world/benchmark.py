@@ -178,7 +178,7 @@ class Benchmark(ClipSource):
             (None): the same people, paths, labels, split and windows, so that a net reading
             more pixels is scored on the windows the others are; generated into a cache of its
             own on first use, with the left camera only (``ttc-synth@2`` at 112 px takes
-            16 GB so), so the data's ``stereo`` option has no right camera to draw there. (Not
+            15 GB so), so the data's ``stereo`` option has no right camera to draw there. (Not
             ``image_size``: a config switching ``data.source`` from a ``SyntheticWorld`` would
             carry that world's value over.)
     """
