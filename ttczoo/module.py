@@ -103,8 +103,8 @@ class TTCModule(L.LightningModule):
         optimizer: optimiser factory; the paper's SGD with lr 0.001 by default.
         lr_scheduler: optional scheduler factory (stepped per epoch, monitoring val/mae).
         channels_last: keep the net's convolution weights channels-last (NHWC), so that its
-            convolutions run in that layout: oneDNN's own on a CPU (ResNet-8 trains 1.3-1.8x
-            faster there) and what tensor cores want under AMP; results are equal up to float
+            convolutions run in that layout: oneDNN's own on a CPU (ResNet-8 trains 1.3-1.6x
+            as fast there) and what tensor cores want under AMP; results are equal up to float
             rounding. False keeps PyTorch's default NCHW.
     """
 

@@ -249,7 +249,7 @@ def set_channels_last(module: nn.Module, enabled: bool = True) -> nn.Module:
 
     A convolution whose weight is channels-last runs channels-last on its input too, and so do
     the layers after it. On CPU that is oneDNN's native layout: small nets such as ResNet-8 train
-    1.3-1.8x and infer up to 2x faster than in NCHW, which oneDNN reorders at every convolution
+    1.3-1.6x and run a frame 1.2x as fast as in NCHW, which oneDNN reorders at every convolution
     (``benchmarks/memory_format.py``); on a GPU it is the layout tensor cores want under AMP.
     Values are unchanged, results equal up to float rounding. ``Module.to(memory_format=...)``
     is not enough: it gives every tensor one format, and 3-D convolutions' 5-D weights (I3D,

@@ -43,7 +43,7 @@ class TorchRuntime:
         device: Where to run it.
         channels_last: Store its convolution weights channels-last (in place; see
             :func:`~ttczoo.models.set_channels_last`): a frame then stays in the layout it was
-            decoded in, and small nets run up to 2x faster on a CPU.
+            decoded in, and the quickstart ResNet-8's frame pass runs 1.2x as fast on a CPU.
     """
 
     name = "torch"
