@@ -95,7 +95,7 @@ def _save_checkpoint(model: TTCModule, path):
 
 def test_the_net_runs_channels_last_unless_told_not_to_with_the_same_results(tmp_path):
     clip = torch.randint(0, 255, (3, 2, 3, 16, 16), dtype=torch.uint8)
-    fast, plain = _tiny(num_frames=2, target_mean=2.5), _tiny(num_frames=2, target_mean=2.5)
+    fast = _tiny(num_frames=2, target_mean=2.5)
     plain = _tiny(num_frames=2, target_mean=2.5, channels_last=False)
     plain.load_state_dict(fast.state_dict())  # copies values into each one's own layout
     convs = [p for p in fast.net.parameters() if p.dim() == 4]
