@@ -355,6 +355,8 @@ class TestResults(_TestWindows):
         rank_zero_info(f"test results written to {self._folder / METRICS_FILE}")
 
 
+# The zoo's ARCHITECTURE_KEYS but the horizon; repeated, not imported: callbacks sit below the
+# zoo in the package's layers (tests/test_architecture.py).
 _ARCHITECTURE_KEYS = (
     "backbone",
     "backbone_args",
