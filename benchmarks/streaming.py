@@ -20,6 +20,10 @@ fuser and head, and decoding seconds. Per model it prints:
   graphs; frames still prepared and forecasts decoded in torch), its ratios to the encoder pass
   and to the frame (preparation + encoder), and forecasts/s.
 
+Then decoding one forecast (batch 1, a 90 % interval) for every registered head, its readings one
+by one (``Head.readings``'s default: point, interval, P(event)) against the head's own
+``readings`` (the hazard head reads them in one pass), alternating, p50 microseconds.
+
 Then the quickstart model on a 30 fps 640x480 video file resampled to 10 fps: decoded frames per
 second and forecasts per second end to end (decoding, resampling, forecasting, CSV), against
 the model-only figure, to show whether decoding starves the model.
@@ -39,6 +43,8 @@ import numpy as np
 import torch
 
 from ttczoo.models import create_model
+from ttczoo.models.heads import Head
+from ttczoo.models.parts import HEADS
 from ttczoo.stream import StreamingForecaster, TorchRuntime, prepare_frame
 from ttczoo.stream.model import LoadedModel
 from ttczoo.stream.overlay import OverlayStyle
@@ -147,6 +153,24 @@ def onnx_forecaster(net, folder: Path) -> StreamingForecaster | None:
     # As stream --runtime onnx's cached export: with the reduced graphs its cache runs.
     export_onnx(model, folder, reduced=True)
     return StreamingForecaster.from_model(model, runtime=OnnxRuntime.from_dir(folder))
+
+
+def time_readings(repeats: int) -> list[tuple[str, float, float]]:
+    """Per head: p50 us of its readings one by one and of its own ``readings``, in turns."""
+    rows = []
+    for name in HEADS.names():
+        torch.manual_seed(0)
+        head = HEADS.build(name, 256).eval()
+        with torch.inference_mode():
+            prediction = head(torch.randn(1, 256))
+            separate, own = [], []
+            for _ in range(repeats + 20):
+                for read, out in ((Head.readings, separate), (type(head).readings, own)):
+                    start = time.perf_counter()
+                    read(head, prediction, 0.9)
+                    out.append((time.perf_counter() - start) * 1e6)
+        rows.append((name, float(np.median(separate[20:])), float(np.median(own[20:]))))
+    return rows
 
 
 def write_vga_video(path: Path, seconds: float, fps: float = 30.0) -> Path:
@@ -265,6 +289,10 @@ def main() -> None:
             f"{1e3 / cached[0]:.0f} | {onnx} |",
             flush=True,
         )
+    print("\n| head | readings one by one p50 us | own readings p50 us | ratio |")
+    print("|---|---|---|---|")
+    for name, separate, own in time_readings(20 if args.quick else 500):
+        print(f"| {name} | {separate:.0f} | {own:.0f} | {separate / own:.2f} |")
     if args.no_video:
         return
     # The quickstart net, also where --models left its row out.

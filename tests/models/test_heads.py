@@ -315,6 +315,30 @@ def test_hazard_distribution_by_hand() -> None:
         head.interval(prediction, level=0.0)
 
 
+@pytest.mark.parametrize("point", ["median", "mean"])
+def test_hazard_readings_in_one_pass_read_the_conditional_distribution(point: str) -> None:
+    head = HEADS.build("hazard", 4, point=point, target_mean=1.5)
+    generator = torch.Generator().manual_seed(1)
+    prediction = 2 * torch.randn(16, 60, generator=generator) - 3
+    seconds, lo, hi, p_event = head.readings(prediction, 0.8)
+    q = head.conditional_probabilities(prediction).double()
+    centres = (torch.arange(60, dtype=torch.float64) + 1) * 0.1
+
+    def quantile(row: int, p: float) -> float:  # the first step whose cdf reaches p
+        return centres[int((q[row].cumsum(0) >= p - 1e-12).nonzero()[0])].item() - 1.5
+
+    for row in range(16):
+        want = quantile(row, 0.5) if point == "median" else (q[row] @ centres).item() - 1.5
+        assert seconds[row].item() == pytest.approx(want, abs=1e-5)
+        assert (lo[row].item(), hi[row].item()) == pytest.approx(
+            (quantile(row, 0.1), quantile(row, 0.9)), abs=1e-5
+        )
+    torch.testing.assert_close(p_event, 1 - head.survival(prediction)[:, -1])
+    assert head.readings(prediction)[1:3] == (None, None)
+    with pytest.raises(ValueError, match=r"level must be in \(0, 1\)"):
+        head.readings(prediction, 1.0)
+
+
 def test_hazard_population_pmf_sums_with_survival_to_one() -> None:
     head = HEADS.build("hazard", 4)
     generator = torch.Generator().manual_seed(0)

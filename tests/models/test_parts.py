@@ -282,6 +282,24 @@ def test_variance_and_interval_follow_has_variance(name: str) -> None:
         head.interval(prediction, level=1.0)
 
 
+@pytest.mark.parametrize("level", [None, 0.5, 0.9])
+@pytest.mark.parametrize("name", HEADS.names())
+def test_readings_are_the_separate_readings(name: str, level: float | None) -> None:
+    head = HEADS.build(name, 10).eval()
+    prediction = head(torch.randn(8, 10))
+    seconds, lo, hi, p_event = head.readings(prediction, level)
+    assert torch.equal(seconds, head.seconds(prediction))
+    if head.has_variance and level is not None:
+        want_lo, want_hi = head.interval(prediction, level)
+        assert torch.equal(lo, want_lo) and torch.equal(hi, want_hi)
+    else:
+        assert lo is None and hi is None
+    if head.has_event:
+        assert torch.equal(p_event, head.event_probability(prediction))
+    else:
+        assert p_event is None
+
+
 @pytest.mark.parametrize("name", HEADS.names())
 def test_interval_score_event_and_censoring_follow_the_flags(name: str) -> None:
     head = HEADS.build(name, 10).eval()

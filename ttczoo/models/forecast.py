@@ -65,11 +65,10 @@ def decode_forecast(
         level: Nominal level of the interval (a calibrated one when fitted); None for none.
         horizon_s: Clamp seconds to ``[0, horizon_s]``.
     """
-    ttc_s = seconds_in_horizon(head, prediction, target_mean, horizon_s)
-    lo = hi = None
-    if head.has_variance and level is not None:
-        lo, hi = head.interval(prediction, min(float(level), _MAX_LEVEL))
+    read_level = min(float(level), _MAX_LEVEL) if head.has_variance and level is not None else None
+    seconds, lo, hi, p_event = head.readings(prediction, read_level)
+    ttc_s = (seconds + target_mean).clamp(0.0, horizon_s)
+    if lo is not None:
         lo = (lo + target_mean).clamp(0.0, horizon_s)
         hi = (hi + target_mean).clamp(0.0, horizon_s)
-    p_event = head.event_probability(prediction) if head.has_event else None
     return Forecast(ttc_s, lo, hi, p_event, level if lo is not None else None)

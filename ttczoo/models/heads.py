@@ -169,6 +169,22 @@ class Head(nn.Module, ABC):
             "use the 'hazard' head"
         )
 
+    def readings(
+        self, prediction: Tensor, level: float | None = None
+    ) -> tuple[Tensor, Tensor | None, Tensor | None, Tensor | None]:
+        """Every reading of ``prediction`` at once: ``(seconds, lo, hi, p_event)``, each ``(B,)``.
+
+        The point estimate and interval (``level``; None, or a head without a variance: no
+        interval) in centred seconds, and P(event) for heads with ``has_event`` (else None):
+        the values of :meth:`seconds`, :meth:`interval` and :meth:`event_probability`. A head
+        may read them in one pass (a stream decodes one per frame).
+        """
+        lo = hi = None
+        if self.has_variance and level is not None:
+            lo, hi = self.interval(prediction, level)
+        p_event = self.event_probability(prediction) if self.has_event else None
+        return self.seconds(prediction), lo, hi, p_event
+
     def check_input(self, features: Tensor) -> None:
         """Raise a readable error unless ``features`` is ``(B, in_features)``."""
         if features.ndim != 2 or features.shape[1] != self.in_features:
@@ -594,20 +610,42 @@ class HazardHead(StepDistributionHead):
         A softmax of ``log P(T = k)``, so never NaN: as ``1 - S_K -> 0`` it tends to the
         hazards' proportions (uniform for equal ones), not to 0 / 0.
         """
-        log_pmf = self._log_pmf(prediction)
+        return self._conditional_and_survival(prediction)[0]
+
+    def _conditional_and_survival(self, prediction: Tensor) -> tuple[Tensor, Tensor]:
+        """:meth:`conditional_probabilities` and ``log S_k`` ``(B, K)``, from one pass."""
+        before, log_s = self._log_survival(prediction)
+        log_pmf = F.logsigmoid(self._logits(prediction)) + before
         log_pmf = log_pmf.clamp_min(torch.finfo(log_pmf.dtype).min)  # all -inf: uniform
-        return log_pmf.softmax(dim=1).to(prediction.dtype)
+        return log_pmf.softmax(dim=1).to(prediction.dtype), log_s
 
     def seconds(self, prediction: Tensor) -> Tensor:
         """Conditional median (the first step whose cdf reaches 0.5) or mean, centred seconds."""
+        return self.readings(prediction)[0]
+
+    def readings(
+        self, prediction: Tensor, level: float | None = None
+    ) -> tuple[Tensor, Tensor | None, Tensor | None, Tensor]:
+        """:meth:`seconds`, :meth:`interval` (None without a ``level``) and
+        :meth:`event_probability` from one pass over the hazards: the conditional distribution,
+        its cdf and one search for the median and both interval ends."""
+        p, log_s = self._conditional_and_survival(prediction)
         centres = self.centres.to(prediction.dtype)
-        if self.point == "mean":
-            value = self.conditional_probabilities(prediction) @ centres
-        else:
-            half = torch.tensor([0.5], dtype=prediction.dtype, device=prediction.device)
-            cdf = self.conditional_probabilities(prediction).cumsum(dim=1)
-            value = centres[_quantile_index(cdf, half)[:, 0]]
-        return value - self.target_mean.to(prediction.dtype)
+        target_mean = self.target_mean.to(prediction.dtype)
+        quantiles = [0.5] if self.point == "median" else []
+        if level is not None:
+            _check_level(level)
+            quantiles += [(1.0 - level) / 2.0, (1.0 + level) / 2.0]
+        values = None
+        if quantiles:
+            q = torch.tensor(quantiles, dtype=p.dtype, device=p.device)
+            values = centres[_quantile_index(p.cumsum(dim=1), q)] - target_mean
+        point = values[:, 0] if self.point == "median" else p @ centres - target_mean
+        lo = hi = None
+        if level is not None:
+            lo, hi = values[:, -2], values[:, -1]
+        p_event = -torch.expm1(log_s[:, -1]).to(prediction.dtype)
+        return point, lo, hi, p_event
 
     def step_probabilities(self, prediction: Tensor) -> Tensor:
         """The distribution given an event within the horizon (:meth:`conditional_probabilities`):
