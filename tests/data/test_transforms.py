@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import pytest
 import torch
+from torchvision.transforms.v2 import functional as TF
 
-from ttczoo.data.transforms import train_transform
+from ttczoo.data.transforms import ColourJitter, train_transform
 
 
 def _clip(seed: int) -> torch.Tensor:
@@ -81,3 +82,66 @@ def test_frame_jitter_repeats_an_inner_frame_and_keeps_the_last():
 def test_bad_augmentation_values_are_refused(kwargs, name):
     with pytest.raises(ValueError, match=name):
         train_transform(0.5, **kwargs)
+
+
+# --- the colour jitter: torchvision's, in OpenCV's uint8 arithmetic --------------------------
+
+
+def _steps_alone(jitter: ColourJitter, step: int, value: float) -> ColourJitter:
+    """``jitter`` made to run ``step`` alone with ``value`` (factor or hue turns)."""
+    factors = [1.0, 1.0, 1.0, 0.0]
+    factors[step] = value
+    jitter.draw = lambda: ([step], *factors)
+    return jitter
+
+
+@pytest.mark.parametrize(
+    "step, value, theirs",
+    [
+        (0, 1.25, lambda c: TF.adjust_brightness(c, 1.25)),
+        (0, 0.7, lambda c: TF.adjust_brightness(c, 0.7)),
+        (1, 0.75, lambda c: TF.adjust_contrast(c, 0.75)),
+        (1, 1.3, lambda c: TF.adjust_contrast(c, 1.3)),
+        (2, 1.3, lambda c: TF.adjust_saturation(c, 1.3)),
+        (2, 0.6, lambda c: TF.adjust_saturation(c, 0.6)),
+        (3, 0.07, lambda c: TF.adjust_hue(c, 0.07)),
+        (3, -0.1, lambda c: TF.adjust_hue(c, -0.1)),
+    ],
+)
+def test_each_colour_step_is_torchvisions_to_rounding(step, value, theirs):
+    clip = _clip(3).repeat(1, 1, 4, 4)  # (4, 3, 32, 32): saturated colours, the hardest hue
+    ours = _steps_alone(ColourJitter(0.3, 0.3, 0.3, 0.1), step, value)(clip)
+    assert ours.dtype == torch.uint8 and ours.shape == clip.shape
+    diff = (ours.int() - theirs(clip).int()).abs()
+    assert diff.float().mean() < 1.0
+    # Rounding instead of truncation: one level; the 8-bit hue circle: a few more.
+    assert diff.max() <= (1 if step < 3 else 12)
+    assert not torch.equal(ours, clip)
+
+
+def test_colour_jitter_draws_torchvisions_ranges_in_a_random_order():
+    torch.manual_seed(0)
+    jitter = ColourJitter(0.3, 0.2, 0.1, 0.05)
+    orders, draws = set(), []
+    for _ in range(300):
+        order, b, c, s, h = jitter.draw()
+        orders.add(tuple(order))
+        draws.append((b, c, s, h))
+    assert len(orders) > 12 and all(sorted(o) == [0, 1, 2, 3] for o in orders)
+    draws = torch.tensor(draws)
+    for col, (lo, hi) in enumerate([(0.7, 1.3), (0.8, 1.2), (0.9, 1.1), (-0.05, 0.05)]):
+        assert lo <= draws[:, col].min() and draws[:, col].max() <= hi
+        assert draws[:, col].max() - draws[:, col].min() > 0.9 * (hi - lo)
+    torch.manual_seed(1)
+    first = jitter.draw()
+    torch.manual_seed(1)
+    assert jitter.draw() == first
+
+
+def test_colour_jitter_of_nothing_is_the_clip_and_bad_input_is_named():
+    clip = _clip(4)
+    assert torch.equal(ColourJitter(0.0, 0.0, 0.0, 0.0)(clip), clip)
+    with pytest.raises(ValueError, match=r"\(T, 3, H, W\) uint8 clip, got torch.float32"):
+        ColourJitter(0.1, 0.1, 0.1, 0.0)(clip.float())
+    with pytest.raises(ValueError, match=r"hue jitter must be in \[0, 0.5\], got 0.7"):
+        ColourJitter(0.1, 0.1, 0.1, 0.7)
