@@ -2,12 +2,12 @@
 
     python benchmarks/augmentation.py [--sizes 64,112] [--frames 6] [--repeats 300]
 
-One thread, as in a loader worker. Per image size it times, in turns in one run (medians, ms
-a clip of 6 RGB frames): torchvision's ``v2.ColorJitter`` and :class:`ttczoo.data.transforms.
-ColourJitter` with the quickstart's ranges (``colour_jitter: 0.3``: brightness, contrast and
-saturation 0.3, hue 0.075), and the quickstart's whole training augmentation (crop, flip,
-colour jitter, frame jitter) with each. Frames are a rendered synthetic-world clip, so the
-pixels are what the loader sees.
+One thread (torch's and OpenCV's), as in a loader worker. Per image size it times, in turns in
+one run (medians, ms a clip of 6 RGB frames): torchvision's ``v2.ColorJitter`` and
+:class:`ttczoo.data.transforms.ColourJitter` with the quickstart's ranges (``colour_jitter:
+0.3``: brightness, contrast and saturation 0.3, hue 0.075), and the quickstart's whole training
+augmentation (crop, flip, colour jitter, frame jitter) with each. Frames are a rendered
+synthetic-world clip, so the pixels are what the loader sees.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import platform
 import statistics
 import time
 
+import cv2
 import numpy as np
 import torch
 from torchvision.transforms import v2
@@ -40,6 +41,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=300)
     args = parser.parse_args()
     torch.set_num_threads(1)
+    cv2.setNumThreads(1)
     torch.manual_seed(0)
     print(f"# augmentation, ms a clip of {args.frames} frames, one thread")
     print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__}\n")

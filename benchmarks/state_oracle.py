@@ -44,7 +44,9 @@ from ttczoo.world import Benchmark
 FEATURES_PER_PERSON = 5  # x, z, distance, seen, visible share
 
 
-def window_features(truth: dict, end_frames: np.ndarray, num_frames: int, people: int):
+def window_features(
+    truth: dict, end_frames: np.ndarray, num_frames: int, people: int, frame_stride: int = 1
+):
     """``(W, num_frames * (people * 5 + 1))`` float32 features of windows ending at
     ``end_frames`` of one recording (see the module docstring)."""
     positions = truth["positions"].astype(np.float64)  # (F, P, 3)
@@ -55,7 +57,7 @@ def window_features(truth: dict, end_frames: np.ndarray, num_frames: int, people
     n_people = positions.shape[1]
     out = np.zeros((len(end_frames), num_frames, people * FEATURES_PER_PERSON + 1), np.float32)
     for row, end in enumerate(end_frames):
-        frames = np.arange(end - num_frames + 1, end + 1)
+        frames = np.arange(end - (num_frames - 1) * frame_stride, end + 1, frame_stride)
         out[row, :, -1] = ego[frames]
         if n_people == 0:
             continue
@@ -100,7 +102,9 @@ def split_features(
     for r in np.unique(rec):
         rows = np.flatnonzero(rec == r)
         truth = recordings[r].ground_truth()
-        x[rows] = window_features(truth, end[rows], windows.num_frames, people)
+        x[rows] = window_features(
+            truth, end[rows], windows.num_frames, people, windows.frame_stride
+        )
     if with_cv:  # cv-oracle's forecast of the same window: the learner starts from it
         cv, _ = forecasts(data, "cv-oracle", split, every_window=True)
         cv = cv if keep is None else cv[keep]
@@ -125,7 +129,7 @@ class StateNet(nn.Module):
         return self.head(self.body(x))
 
 
-def predict(net: StateNet, x: torch.Tensor, batch: int = 8192):
+def predict(net: StateNet, x: torch.Tensor, horizon_s: float, batch: int = 8192):
     """P(event) and the conditional median in absolute seconds, each ``(W,)``."""
     net.eval()
     p_event, seconds = [], []
@@ -134,11 +138,11 @@ def predict(net: StateNet, x: torch.Tensor, batch: int = 8192):
             point, _, _, p = net.head.readings(net(x[i : i + batch]))
             p_event.append(p)
             seconds.append(point + net.head.target_mean)
-    return torch.cat(p_event), torch.cat(seconds).clamp(0.0, 6.0)
+    return torch.cat(p_event), torch.cat(seconds).clamp(0.0, horizon_s)
 
 
-def detection(p_event, ttc, observed, rec, end, *, threshold=None, fps=10.0) -> dict:
-    metric = EventDetection(horizon_s=6.0, fps=fps, threshold=threshold)
+def detection(p_event, ttc, observed, rec, end, *, horizon_s, fps, threshold=None) -> dict:
+    metric = EventDetection(horizon_s=horizon_s, fps=fps, threshold=threshold)
     metric.update(
         p_event.double(),
         torch.from_numpy(ttc).double(),
@@ -174,6 +178,7 @@ def main() -> None:
         stereo=False,
     )
     data.prepare_data()
+    horizon = data.horizon_s
     with_cv = not args.no_cv
     train = split_features(data, "train", args.people, args.train_step, with_cv=with_cv)
     val = split_features(data, "val", args.people, with_cv=with_cv)
@@ -207,11 +212,11 @@ def main() -> None:
             optimiser.step()
             schedule.step()
             total += loss.item() * len(idx)
-        p_val, s_val = predict(net, x_val)
-        event = np.isfinite(val[1])
+        p_val, s_val = predict(net, x_val, horizon)
+        event = np.isfinite(val[1]) & (val[1] <= horizon)
         val_mae = float(np.abs(s_val.numpy()[event] - val[1][event]).mean())
         print(f"epoch {epoch}: train loss {total / len(xt):.4f}, val MAE {val_mae:.3f} s")
-    threshold = detection(p_val, *val[1:])["threshold"]
+    threshold = detection(p_val, *val[1:], horizon_s=horizon, fps=data.fps)["threshold"]
     sets = [("test", test)]
     if args.held_out:
         held = ClipDataModule(
@@ -223,12 +228,14 @@ def main() -> None:
         held.prepare_data()
         held_test = split_features(held, "test", args.people, with_cv=with_cv)
         sets.append(("held-out style (test)", held_test))
-    edges = whole_second_edges(6.0)
+    edges = whole_second_edges(horizon)
     for name, (x, ttc, obs, rec, end) in sets:
-        p_event, seconds = predict(net, norm(x))
-        event = np.isfinite(ttc) & (ttc <= 6.0)
+        p_event, seconds = predict(net, norm(x), horizon)
+        event = np.isfinite(ttc) & (ttc <= horizon)
         mae = score(seconds.numpy()[event], ttc[event], edges)
-        det = detection(p_event, ttc, obs, rec, end, threshold=threshold)
+        det = detection(
+            p_event, ttc, obs, rec, end, horizon_s=horizon, fps=data.fps, threshold=threshold
+        )
         buckets = " / ".join(f"{mae[f'mae_{a:g}-{b:g}']:.3f}" for a, b in zip(edges, edges[1:]))
         print(
             f"\n{name}: MAE {mae['mae']:.3f} s on {int(event.sum()):,} event windows "

@@ -99,6 +99,17 @@ def test_gaussian_interval_covers_level_of_its_own_samples(level: float) -> None
     torch.testing.assert_close(coverage, torch.full((3,), level), atol=0.01, rtol=0)
 
 
+@pytest.mark.parametrize("dtype", [torch.float16, torch.bfloat16])
+def test_gaussian_interval_in_half_precision(dtype: torch.dtype) -> None:
+    head = GaussianHead(4)
+    prediction = torch.tensor([[1.0, 0.0], [2.0, -1.0]])
+    lo, hi = head.interval(prediction.to(dtype), 0.9)
+    want_lo, want_hi = head.interval(prediction, 0.9)
+    assert lo.dtype == hi.dtype == dtype
+    torch.testing.assert_close(lo.float(), want_lo, atol=2e-2, rtol=1e-2)
+    torch.testing.assert_close(hi.float(), want_hi, atol=2e-2, rtol=1e-2)
+
+
 # --- bins ------------------------------------------------------------------------------------
 
 

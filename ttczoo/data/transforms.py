@@ -9,7 +9,7 @@ the target, stay.
 
 The colour jitter is torchvision's ``ColorJitter`` (the same factor ranges, four adjustments in
 a random order, each rounded back to uint8) done with OpenCV's saturating uint8 arithmetic and
-its 8-bit HSV for the hue, about 4x cheaper a clip than torchvision's float HSV round trip
+its 8-bit HSV for the hue, 3.4-3.7x cheaper a clip than torchvision's float HSV round trip
 (``benchmarks/augmentation.py``): on a 2-core machine the loader's workers share the cores with
 the training step, so what they spend, training waits for.
 """
@@ -72,7 +72,8 @@ class ColourJitter(torch.nn.Module):
     ``[1 - x, 1 + x]`` and a hue shift uniform in ``[-hue, hue]`` turns; brightness scales,
     contrast blends with each frame's mean grey, saturation with each pixel's grey, hue rotates
     in HSV. Each step rounds to uint8 (torchvision truncates), and the hue turns in OpenCV's
-    8-bit HSV (hue in 1/256 turns), so pixels may differ from torchvision's by a few levels.
+    8-bit HSV (hue in 1/256 turns; a shift under half a step is none), so pixels may differ
+    from torchvision's by a few levels.
     """
 
     def __init__(self, brightness: float, contrast: float, saturation: float, hue: float) -> None:
@@ -114,9 +115,9 @@ class ColourJitter(torch.nn.Module):
                 frames = [cv2.addWeighted(f, c, f, 0.0, (1 - c) * _mean_grey(f)) for f in frames]
             elif step == 2 and s != 1.0:
                 frames = [cv2.addWeighted(f, s, _grey(f), 1.0 - s, 0.0) for f in frames]
-            elif step == 3 and h != 0.0:
+            elif step == 3 and round(h * 256) % 256:
                 frames = [_turn_hue(f, h) for f in frames]
-        out = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2)
+        out = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).contiguous()
         return tv_tensors.wrap(out, like=clip) if isinstance(clip, tv_tensors.Video) else out
 
     def extra_repr(self) -> str:
@@ -139,7 +140,9 @@ def _grey(frame: np.ndarray) -> np.ndarray:
 def _turn_hue(frame: np.ndarray, turns: float) -> np.ndarray:
     """An ``(H, W, 3)`` uint8 RGB frame with its hue turned by ``turns`` (of a full circle)."""
     hsv = cv2.cvtColor(frame, cv2.COLOR_RGB2HSV_FULL)
-    # uint8 addition wraps around: exactly a turn of the 256-step hue circle.
+    # uint8 addition wraps around the 256-step hue circle (OpenCV reads it back on 255 steps:
+    # a turn off by under 0.4 %). The round trip alone moves pixels by ~0.5 levels, so a
+    # shift that rounds to 0 steps is skipped by the caller.
     hsv[..., 0] += np.uint8(round(turns * 256) % 256)
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB_FULL)
 

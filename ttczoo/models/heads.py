@@ -308,7 +308,10 @@ class GaussianHead(MLPHead):
     def interval(self, prediction: Tensor, level: float = 0.9) -> tuple[Tensor, Tensor]:
         """``mean ± z σ`` with ``z`` the normal ``(1 + level) / 2`` quantile."""
         _check_level(level)
-        q = torch.tensor((1.0 + level) / 2.0, dtype=prediction.dtype, device=prediction.device)
+        # ndtri has no half-precision CPU kernel: the quantile in float32 at least (a 0-d
+        # tensor, so the product keeps the prediction's dtype).
+        dtype = torch.promote_types(prediction.dtype, torch.float32)
+        q = torch.tensor((1.0 + level) / 2.0, dtype=dtype, device=prediction.device)
         half = torch.special.ndtri(q) * (0.5 * self.log_variance(prediction)).exp()
         mean = prediction[:, 0]
         return mean - half, mean + half
