@@ -590,14 +590,14 @@ class HazardHead(StepDistributionHead):
         before = torch.cat((torch.zeros_like(log_s[:, :1]), log_s[:, :-1]), dim=1)
         return before, log_s
 
-    def _log_pmf(self, prediction: Tensor) -> Tensor:
-        """``log P(T = k) = log h_k + log S_{k-1}``, ``(B, K)``."""
-        before, _ = self._log_survival(prediction)
-        return F.logsigmoid(self._logits(prediction)) + before
+    def _log_pmf(self, prediction: Tensor) -> tuple[Tensor, Tensor]:
+        """``log P(T = k) = log h_k + log S_{k-1}`` and ``log S_k``, each ``(B, K)``."""
+        before, log_s = self._log_survival(prediction)
+        return F.logsigmoid(self._logits(prediction)) + before, log_s
 
     def probabilities(self, prediction: Tensor) -> Tensor:
         """``P(T = k) = h_k S_{k-1}``, ``(B, K)``; the rows sum to ``1 - S_K``."""
-        return self._log_pmf(prediction).exp().to(prediction.dtype)
+        return self._log_pmf(prediction)[0].exp().to(prediction.dtype)
 
     def survival(self, prediction: Tensor) -> Tensor:
         """``S_k = P(T > k)`` for ``k = 1..K``, ``(B, K)``."""
@@ -617,8 +617,7 @@ class HazardHead(StepDistributionHead):
 
     def _conditional_and_survival(self, prediction: Tensor) -> tuple[Tensor, Tensor]:
         """:meth:`conditional_probabilities` and ``log S_k`` ``(B, K)``, from one pass."""
-        before, log_s = self._log_survival(prediction)
-        log_pmf = F.logsigmoid(self._logits(prediction)) + before
+        log_pmf, log_s = self._log_pmf(prediction)
         log_pmf = log_pmf.clamp_min(torch.finfo(log_pmf.dtype).min)  # all -inf: uniform
         return log_pmf.softmax(dim=1).to(prediction.dtype), log_s
 
