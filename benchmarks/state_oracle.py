@@ -92,12 +92,9 @@ def split_features(
     """Features, TTCs, observed seconds, recordings and end frames of a split's windows."""
     windows = data.windows(split, with_targets_only=False)
     recordings = data.source.recordings()
-    keep = np.flatnonzero((windows.end_frame % step) == 0) if step > 1 else None
-    rec, end = windows.recording, windows.end_frame
-    if keep is not None:
-        rec, end = rec[keep], end[keep]
-    ttc = windows.ttc_s if keep is None else windows.ttc_s[keep]
-    observed = windows.observed_s if keep is None else windows.observed_s[keep]
+    keep = np.flatnonzero((windows.end_frame % step) == 0)  # step 1: every window
+    rec, end = windows.recording[keep], windows.end_frame[keep]
+    ttc, observed = windows.ttc_s[keep], windows.observed_s[keep]
     x = np.zeros((len(rec), windows.num_frames * (people * FEATURES_PER_PERSON + 1)), np.float32)
     for r in np.unique(rec):
         rows = np.flatnonzero(rec == r)
@@ -107,7 +104,7 @@ def split_features(
         )
     if with_cv:  # cv-oracle's forecast of the same window: the learner starts from it
         cv, _ = forecasts(data, "cv-oracle", split, every_window=True)
-        cv = cv if keep is None else cv[keep]
+        cv = cv[keep]
         horizon = data.horizon_s
         x = np.concatenate([x, np.stack([cv / horizon, cv < horizon], 1).astype(np.float32)], 1)
     return x, ttc.astype(np.float32), observed.astype(np.float32), rec, end
